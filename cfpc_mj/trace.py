@@ -1,0 +1,118 @@
+"""The per-tick record of a run: preallocated arrays, saved as `trace.npz` + `meta.json`.
+
+Channels (one row per control tick; units and frames):
+  t            (n,)   s       simulated (or robot) time at the tick
+  wrench_raw   (n,6)  N, N m  F/T reading after bias and gravity compensation, sensor frame,
+                              the force the surface exerts on the tool
+  wrench_filt  (n,6)  N, N m  Kalman-filtered wrench, sensor frame
+  wrench_world (n,6)  N, N m  filtered wrench rotated into the world frame
+  innovation   (n,6)  N, N m  Kalman innovation y - H x_pred, sensor frame
+  f_meas       (n,)   N       filtered contact force along the force axis (compressive > 0)
+  f_true       (n,)   N       simulated tool-workpiece contact force along the force axis (NaN on hardware)
+  f_des        (n,)   N       desired contact force
+  s_w          (n,6)  1       selection weights per tool-frame axis [x y z rx ry rz] (1 = position)
+  s_bin        (n,)   1       HFPC's binary selection on the force axis (1 before contact, 0 after)
+  q_b, q_k     (n,)   m/s, m  adaptive impedance terms Q_b, Q_k
+  h_pos, h_force, h_cmd (n,) m  position-law, force-law and blended command height along the normal
+  s_path       (n,)   m       path coordinate of the reference
+  tcp_pos      (n,3)  m       measured TCP position, world
+  tcp_quat     (n,4)  1       measured TCP orientation, world, (w, x, y, z)
+  ref_pos      (n,3)  m       position reference (nominal surface + path height), world
+  cmd_pos      (n,3)  m       blended position command sent to IK, world
+  q, q_cmd     (n,6)  rad     measured and commanded joint angles
+  contact      (n,)   1       contact detector state (1 = contact detected)
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CHANNELS: dict[str, tuple[int, ...]] = {
+    "t": (),
+    "wrench_raw": (6,),
+    "wrench_filt": (6,),
+    "wrench_world": (6,),
+    "innovation": (6,),
+    "f_meas": (),
+    "f_true": (),
+    "f_des": (),
+    "s_w": (6,),
+    "s_bin": (),
+    "q_b": (),
+    "q_k": (),
+    "h_pos": (),
+    "h_force": (),
+    "h_cmd": (),
+    "s_path": (),
+    "tcp_pos": (3,),
+    "tcp_quat": (4,),
+    "ref_pos": (3,),
+    "cmd_pos": (3,),
+    "q": (6,),
+    "q_cmd": (6,),
+    "contact": (),
+}
+
+
+@dataclass
+class Trace:
+    """Preallocated channels for `capacity` ticks; `n` rows are filled. `meta` holds the scenario,
+    controller and estimator parameters and the run's status (JSON-serialisable)."""
+
+    capacity: int
+    data: dict[str, np.ndarray] = field(default_factory=dict)
+    n: int = 0
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.data:
+            self.data = {k: np.full((self.capacity, *shape), np.nan) for k, shape in CHANNELS.items()}
+
+    def row(self) -> int:
+        """Index of the next row to fill; advances `n`."""
+        if self.n >= self.capacity:
+            raise IndexError("trace is full")
+        self.n += 1
+        return self.n - 1
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """The filled part of a channel."""
+        return self.data[name][: self.n]
+
+    def save(self, out_dir: Path) -> Path:
+        """Write `trace.npz` (filled rows only) and `meta.json` into out_dir; returns the npz path."""
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        path = out_dir / "trace.npz"
+        np.savez_compressed(path, **{k: v[: self.n] for k, v in self.data.items()})
+        (out_dir / "meta.json").write_text(json.dumps(self.meta, indent=2, default=_jsonable))
+        return path
+
+    @classmethod
+    def load(cls, run_dir: Path) -> Trace:
+        """Read a trace written by `save` (a run folder or the npz path itself)."""
+        run_dir = Path(run_dir)
+        npz = run_dir if run_dir.suffix == ".npz" else run_dir / "trace.npz"
+        with np.load(npz) as f:
+            data = {k: f[k] for k in f.files}
+        n = len(data["t"])
+        meta_path = npz.parent / "meta.json"
+        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+        for k, shape in CHANNELS.items():  # older or hardware traces may lack channels
+            data.setdefault(k, np.full((n, *shape), np.nan))
+        return cls(capacity=n, data=data, n=n, meta=meta)
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
