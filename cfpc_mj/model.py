@@ -33,6 +33,8 @@ TOOL_BODY = "grinder/tool"
 FORCE_SENSOR = "grinder/ft_force"
 TORQUE_SENSOR = "grinder/ft_torque"
 TOOL_GEOM = "grinder/disc_face"
+#: In the full scene the robot is attached under `ur5e/`: scene names are ROBOT_PREFIX + robot names.
+ROBOT_PREFIX = "ur5e/"
 
 
 @dataclass(frozen=True)

@@ -105,7 +105,9 @@ def add_workpiece(worldbody, geom: SurfaceGeometry, k_e: float, c_e: float, fric
     body.add("joint", name="workpiece_mount", type="slide", axis=[0, 0, 1],
              stiffness=k_e, damping=c_e, armature=0.0)
     body.add("inertial", pos=[0, 0, -0.01], mass=WORKPIECE_MASS, diaginertia=[1e-3, 1e-3, 1e-3])
-    contact = dict(contype=0, conaffinity=1, condim=3, friction=[friction, 0.005, 0.0001],
+    # condim 1: the solver's soft friction cone chatters (stick-slip at the timestep) when a tool held
+    # by a compliant arm slides; Coulomb friction is applied by the backend instead (sim.py).
+    contact = dict(contype=0, conaffinity=1, condim=1, friction=[friction, 0.005, 0.0001],
                    solref=list(CONTACT_SOLREF), solimp=list(CONTACT_SOLIMP), density=0,
                    rgba=[0.62, 0.64, 0.68, 1.0], group=1)
     hl, hw, t = geom.half_length, geom.half_width, 0.01

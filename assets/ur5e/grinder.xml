@@ -26,7 +26,7 @@
         <geom class="visual" type="cylinder" size="0.035 0.05" pos="0 0 0.07" rgba="0.2 0.2 0.22 1"/>
         <geom class="visual" type="cylinder" size="0.05 0.004" pos="0 0 0.124" rgba="0.55 0.35 0.3 1"/>
         <geom name="disc_face" type="sphere" size="0.05" pos="0 0 0.078" density="0"
-              contype="1" conaffinity="0" condim="3" friction="0.3 0.005 0.0001"
+              contype="1" conaffinity="0" condim="1" friction="0 0.005 0.0001"
               solref="0.002 1" solimp="0.99 0.999 0.0005" group="3" rgba="0.55 0.35 0.3 0.3"/>
         <site name="tcp" pos="0 0 0.128" size="0.005" group="5"/>
       </body>

@@ -1,0 +1,1 @@
+"""Backends: the MuJoCo simulation (`sim`) and a real UR over RTDE (`rtde`)."""

@@ -1,0 +1,149 @@
+"""MuJoCo backend: the UR5e grinding cell, with an F/T sensor model (noise, quantisation, bias, delay).
+
+Physics runs at `timing.physics_dt`; one control tick is `n_sub` physics steps. The raw reading is
+MuJoCo's force/torque sensor at the `ft_sensor` site (sensor frame), plus the sensor model.
+Friction: MuJoCo's soft friction cone chatters when a tool on a compliant arm slides (measured:
+4-9 N peak-to-peak on a 10 N contact at 5-20 mm/s, gone with a frictionless contact), so contacts are
+frictionless in the solver and the backend applies a regularised Coulomb force instead, each physics
+step: F_t = -mu F_n v_t / sqrt(|v_t|^2 + v_eps^2) at the contact point, on the tool and (opposite) on
+the workpiece, F_n from the previous step.
+
+Ground truth `f_true`: the tool-workpiece contact force along the tool axis (N, compressive > 0).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import mujoco
+import numpy as np
+
+from .. import model as scene_model
+from ..scenario import Scenario
+from ..surfaces import SurfaceGeometry
+from .base import Reading
+
+P = scene_model.ROBOT_PREFIX
+#: Sliding speed (m/s) below which friction fades out linearly; keeps the explicit friction stable.
+FRICTION_V_EPS = 0.005
+
+
+def true_surface(scn: Scenario) -> SurfaceGeometry:
+    """The surface as it really is (nominal shifted by the scenario's offset)."""
+    return nominal_surface(scn).shifted(scn.surface.offset)
+
+
+def nominal_surface(scn: Scenario) -> SurfaceGeometry:
+    """The surface as the controller believes it to be."""
+    c = scn.surface
+    return SurfaceGeometry(kind=c.kind, origin=c.origin, angle=np.deg2rad(c.angle_deg), radius=c.radius,
+                           step_height=c.step_height if c.kind == "stepped" else 0.0, step_at=c.step_at)
+
+
+class SimBackend:
+    """MuJoCo simulation of the cell behind the Backend interface."""
+
+    def __init__(self, scn: Scenario, seed: int | None = None) -> None:
+        t = scn.timing
+        self.scenario = scn
+        self.control_dt = 1.0 / t.control_rate
+        self.n_sub = int(round(self.control_dt / t.physics_dt))
+        geom = true_surface(scn)
+        xml = scene_model.scene_xml(geom, k_e=scn.surface.k_e, c_e=scn.surface.damping,
+                                    friction=scn.surface.friction,
+                                    options=scene_model.PhysicsOptions(timestep=t.physics_dt))
+        self.xml = xml
+        self.model = mujoco.MjModel.from_xml_string(xml)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._qadr = np.array([m.joint(P + j).qposadr[0] for j in scene_model.JOINT_NAMES])
+        self._dadr = np.array([m.joint(P + j).dofadr[0] for j in scene_model.JOINT_NAMES])
+        self._f_adr = m.sensor(P + scene_model.FORCE_SENSOR).adr[0]
+        self._t_adr = m.sensor(P + scene_model.TORQUE_SENSOR).adr[0]
+        self._tool_geom = m.geom(P + scene_model.TOOL_GEOM).id
+        self._tcp = m.site(P + scene_model.TCP_SITE).id
+        self._ctrl_lo = m.actuator_ctrlrange[:, 0].copy()
+        self._ctrl_hi = m.actuator_ctrlrange[:, 1].copy()
+        sc = scn.sensor
+        self._noise = np.array([sc.noise_force] * 3 + [sc.noise_torque] * 3)
+        self._quant = np.array([sc.quant_force] * 3 + [sc.quant_torque] * 3)
+        self._bias = np.array([*sc.bias_force, *sc.bias_torque])
+        self._rng = np.random.default_rng(scn.seed if seed is None else seed)
+        self._lag: deque[np.ndarray] = deque(maxlen=sc.lag_ticks + 1)
+        self._cf = np.zeros(6)
+        self._mu = scn.surface.friction
+        self._tool_body = m.geom_bodyid[self._tool_geom]
+        self._jac_a = np.zeros((3, m.nv))
+        self._jac_b = np.zeros((3, m.nv))
+
+    # -- Backend interface -------------------------------------------------------------------------
+    def reset(self, q0: np.ndarray) -> Reading:
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self._qadr] = q0
+        self.data.ctrl[:] = q0
+        mujoco.mj_forward(self.model, self.data)
+        self._lag.clear()
+        return self.read()
+
+    def read(self) -> Reading:
+        d = self.data
+        w = np.concatenate([d.sensordata[self._f_adr:self._f_adr + 3], d.sensordata[self._t_adr:self._t_adr + 3]])
+        w = w + self._bias + self._noise * self._rng.standard_normal(6)
+        w = np.where(self._quant > 0, np.round(w / np.where(self._quant > 0, self._quant, 1)) * self._quant, w)
+        self._lag.append(w)
+        return Reading(t=d.time, q=d.qpos[self._qadr].copy(), qd=d.qvel[self._dadr].copy(),
+                       wrench=self._lag[0].copy(), f_true=self.contact_force())
+
+    def command(self, q_target: np.ndarray) -> None:
+        np.clip(q_target, self._ctrl_lo, self._ctrl_hi, out=self.data.ctrl)
+
+    def step(self) -> None:
+        for _ in range(self.n_sub):
+            self._apply_friction()
+            mujoco.mj_step(self.model, self.data)
+
+    def _apply_friction(self) -> None:
+        """Regularised Coulomb friction at the tool contact, into qfrc_applied (see module doc)."""
+        d, m = self.data, self.model
+        d.qfrc_applied[:] = 0.0
+        if self._mu <= 0.0:
+            return
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.geom1 != self._tool_geom and c.geom2 != self._tool_geom:
+                continue
+            other = c.geom1 if c.geom2 == self._tool_geom else c.geom2
+            mujoco.mj_contactForce(m, d, i, self._cf)
+            fn = self._cf[0]
+            if fn <= 0.0:
+                continue
+            n = c.frame[:3]
+            mujoco.mj_jac(m, d, self._jac_a, None, c.pos, self._tool_body)
+            mujoco.mj_jac(m, d, self._jac_b, None, c.pos, m.geom_bodyid[other])
+            v = (self._jac_a - self._jac_b) @ d.qvel
+            vt = v - (v @ n) * n
+            f = -self._mu * fn * vt / np.sqrt(vt @ vt + FRICTION_V_EPS**2)
+            mujoco.mj_applyFT(m, d, f, np.zeros(3), c.pos, self._tool_body, d.qfrc_applied)
+            mujoco.mj_applyFT(m, d, -f, np.zeros(3), c.pos, m.geom_bodyid[other], d.qfrc_applied)
+
+    def close(self) -> None:
+        pass
+
+    # -- ground truth ------------------------------------------------------------------------------
+    def contact_force_world(self) -> np.ndarray:
+        """Total force (N, world) the workpiece exerts on the tool's disc face."""
+        d, m = self.data, self.model
+        total = np.zeros(3)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.geom1 != self._tool_geom and c.geom2 != self._tool_geom:
+                continue
+            mujoco.mj_contactForce(m, d, i, self._cf)
+            f_world = c.frame.reshape(3, 3).T @ self._cf[:3]  # force on geom2, world
+            total += f_world if c.geom2 == self._tool_geom else -f_world
+        return total
+
+    def contact_force(self) -> float:
+        """Compressive contact force along the tool axis (N)."""
+        z_tool = self.data.site_xmat[self._tcp].reshape(3, 3)[:, 2]
+        return float(-self.contact_force_world() @ z_tool)

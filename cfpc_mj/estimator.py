@@ -1,0 +1,129 @@
+"""Contact-wrench estimation: sensor zeroing, tool gravity compensation, Kalman filter (method §1).
+
+Frames: every wrench here is [Fx Fy Fz Tx Ty Tz] (N, N m) in the F/T sensor frame; torques about the
+sensor origin. `R_ws` is the rotation world <- sensor. The compensated wrench is the wrench the
+environment exerts on the tool.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from filterpy.kalman import KalmanFilter
+
+GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s^2, world
+
+
+@dataclass(frozen=True)
+class ToolParams:
+    """Tool-side load of the sensor: mass (kg) and centre of mass (m, sensor frame).
+    Defaults are the shipped grinder (assets/ur5e/grinder.xml, body `tool`)."""
+
+    mass: float = 1.35
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0715)
+
+
+class GravityCompensator:
+    """Removes sensor bias and the tool's weight from raw F/T readings.
+
+    The sensor reads the wrench that holds the tool: at rest, -(tool weight). With a contact wrench
+    W_c on the tool, reading = bias - W_gravity - W_c, hence W_c = bias - reading - W_gravity.
+    """
+
+    def __init__(self, tool: ToolParams = ToolParams()) -> None:
+        self.tool = tool
+        self.bias = np.zeros(6)
+        self._com = np.asarray(tool.com, dtype=float)
+
+    def gravity_wrench(self, R_ws: np.ndarray) -> np.ndarray:
+        """Wrench of the tool's weight about the sensor origin, sensor frame."""
+        f = self.tool.mass * (R_ws.T @ GRAVITY)
+        return np.concatenate([f, np.cross(self._com, f)])
+
+    def zero(self, readings: np.ndarray, R_ws: np.ndarray) -> None:
+        """Zero the sensor from readings (k x 6) taken at rest, free of contact, at rotation R_ws."""
+        self.bias = np.mean(np.atleast_2d(readings), axis=0) + self.gravity_wrench(R_ws)
+
+    def compensate(self, reading: np.ndarray, R_ws: np.ndarray) -> np.ndarray:
+        """Contact wrench on the tool (sensor frame) from one raw reading."""
+        return self.bias - reading - self.gravity_wrench(R_ws)
+
+
+@dataclass(frozen=True)
+class KalmanParams:
+    """Constant-rate Kalman filter per wrench channel (state: value and its rate).
+
+    meas_std_force/torque: measurement noise std (N, N m). bandwidth_hz: sets the process noise so
+    the steady-state filter's natural frequency is about this (q = (2 pi f)^4 r^2 dt).
+    steady_state: use the precomputed steady-state gain (fast path, same filter once converged)
+    instead of filterpy's full predict/update."""
+
+    meas_std_force: float = 0.2
+    meas_std_torque: float = 0.005
+    bandwidth_hz: float = 30.0
+    steady_state: bool = True
+
+
+class WrenchKalman:
+    """Linear Kalman filter of method §1: X = [W (6); dW/dt (6)], Y = W, A = [[I, dt I], [0, I]]."""
+
+    def __init__(self, params: KalmanParams, dt: float) -> None:
+        self.params = params
+        self.dt = dt
+        I6 = np.eye(6)
+        self.A = np.block([[I6, dt * I6], [np.zeros((6, 6)), I6]])
+        self.H = np.hstack([I6, np.zeros((6, 6))])
+        r = np.array([params.meas_std_force] * 3 + [params.meas_std_torque] * 3)
+        self.R = np.diag(np.maximum(r, 1e-6) ** 2)
+        w4 = (2 * np.pi * params.bandwidth_hz) ** 4
+        q_ch = w4 * np.diag(self.R) * dt  # spectral density of the rate's random walk, per channel
+        G = np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+        self.Q = np.zeros((12, 12))
+        for i in range(6):
+            idx = np.ix_([i, i + 6], [i, i + 6])
+            self.Q[idx] = q_ch[i] * G
+        P = scipy.linalg.solve_discrete_are(self.A.T, self.H.T, self.Q, self.R)
+        self.K_ss = P @ self.H.T @ np.linalg.inv(self.H @ P @ self.H.T + self.R)
+        self.P_ss = P
+        self._kf = KalmanFilter(dim_x=12, dim_z=6)
+        self._kf.F, self._kf.H, self._kf.Q, self._kf.R = self.A, self.H, self.Q, self.R
+        self.x = np.zeros(12)
+        self.innovation = np.zeros(6)
+
+    def reset(self, w0: np.ndarray) -> None:
+        """Start at wrench w0 with zero rate (and the steady-state covariance)."""
+        self.x = np.concatenate([np.asarray(w0, dtype=float), np.zeros(6)])
+        self._kf.x = self.x.copy()
+        self._kf.P = self.P_ss.copy()
+
+    def update(self, y: np.ndarray) -> np.ndarray:
+        """Filter one measurement y (6); returns the filtered wrench (6). Sets `innovation`."""
+        if self.params.steady_state:
+            x_pred = self.A @ self.x
+            self.innovation = y - x_pred[:6]
+            self.x = x_pred + self.K_ss @ self.innovation
+        else:
+            self._kf.predict()
+            self._kf.update(y)
+            self.innovation = np.asarray(self._kf.y).ravel()
+            self.x = np.asarray(self._kf.x).ravel()
+        return self.x[:6]
+
+
+class WrenchEstimator:
+    """Gravity compensation followed by the Kalman filter; `step` returns (raw, filtered) wrenches."""
+
+    def __init__(self, kalman: KalmanParams, dt: float, tool: ToolParams = ToolParams()) -> None:
+        self.gravity = GravityCompensator(tool)
+        self.kalman = WrenchKalman(kalman, dt)
+
+    def zero(self, readings: np.ndarray, R_ws: np.ndarray) -> None:
+        """Zero the sensor at rest (see GravityCompensator.zero) and reset the filter to zero wrench."""
+        self.gravity.zero(readings, R_ws)
+        self.kalman.reset(np.zeros(6))
+
+    def step(self, reading: np.ndarray, R_ws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raw = self.gravity.compensate(reading, R_ws)
+        return raw, self.kalman.update(raw)

@@ -1,0 +1,66 @@
+"""The task's reference: approach along the nominal normal, first contact, dwell, traverse.
+
+Coordinates: s (m) along the nominal surface (surfaces.py), h (m) height above it along its outward
+normal. The planner only moves s after contact plus the dwell; until contact it lowers h at the
+approach speed towards `-approach_depth` (a reference below the nominal surface, so the tool finds
+a surface that is lower than believed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .scenario import PathCfg, ProfileCfg
+from .surfaces import SurfaceGeometry
+
+
+class PathPlanner:
+    """Reference (s, h) against time; phase times are kept as attributes (s, NaN until reached)."""
+
+    def __init__(self, cfg: PathCfg) -> None:
+        self.cfg = cfg
+        self.t_contact = np.nan
+        self.t_traverse = np.nan
+        self.t_end = np.nan
+
+    def update(self, t: float, contact: bool) -> tuple[float, float]:
+        """Reference path coordinate s (m) and height h (m) at time t (s) given the contact state."""
+        c = self.cfg
+        if contact and np.isnan(self.t_contact):
+            self.t_contact = t
+            self.t_traverse = t + c.dwell
+            self.t_end = self.t_traverse + (c.s_end - c.s_start) / c.traverse_speed
+        h = max(c.start_height - c.approach_speed * t, -c.approach_depth)
+        if np.isnan(self.t_contact) or t < self.t_traverse:
+            return c.s_start, h
+        return min(c.s_start + c.traverse_speed * (t - self.t_traverse), c.s_end), h
+
+    def phases(self) -> dict[str, float]:
+        return {"t_contact_detected": self.t_contact, "t_traverse_start": self.t_traverse,
+                "t_traverse_end": self.t_end}
+
+
+class ForceProfile:
+    """Desired force (N) against time since first contact (s), from a ProfileCfg."""
+
+    def __init__(self, cfg: ProfileCfg) -> None:
+        self.cfg = cfg
+        self._t = np.array([k[0] for k in cfg.knots])
+        self._f = np.array([k[1] for k in cfg.knots])
+
+    def __call__(self, tau: float) -> float:
+        """f_d at tau seconds after contact (tau < 0 or NaN: before contact, the first knot)."""
+        if not tau >= 0:  # NaN-safe
+            return float(self._f[0])
+        f = float(np.interp(tau, self._t, self._f))
+        sine = self.cfg.sine
+        if sine is not None and tau >= sine.start:
+            f += sine.amplitude * np.sin(2 * np.pi * sine.freq_hz * (tau - sine.start))
+        return f
+
+
+def tool_rotation(surface: SurfaceGeometry, s: float) -> np.ndarray:
+    """Tool orientation (world <- tool) normal to the surface at s: z into the surface, x along +s."""
+    z = -surface.normal(s)
+    x = surface.tangent(s)
+    return np.column_stack([x, np.cross(z, x), z])

@@ -1,0 +1,611 @@
+"""Loopback UR controller emulator: RTDE (30004), dashboard (29999) and script (30003) servers in front of
+the MuJoCo simulation of the arm touching the scenario's surface.
+
+It exists so that the real `ur_rtde` client code path (the RTDE backend, unchanged) runs over real
+sockets against a simulated robot. Run it as a SEPARATE PROCESS (`python -m cfpc_mj.rtde.emulator` or
+`cfpc-bench emulate`): ur_rtde's Python constructors hold the GIL while they wait for the peer, so an
+emulator thread inside the client's process would deadlock.
+
+What is emulated, and the seam where it stops (see README "RTDE emulator"):
+- the RTDE protocol v2 in full (version, controller version, output/input recipes with UR's types,
+  start/pause, data packages at the requested rate);
+- the dashboard lines ur_rtde asks for; the script port swallows the uploaded control script;
+- NOT URScript: the uploaded script is never interpreted. Instead `ScriptEmulator` acts out what
+  ur_rtde 1.6.5's `rtde_control.script` does with the registers (command code in
+  input_int_register_0, state in output_int_register_0). Implemented: servoJ (11), servoStop (16),
+  zeroFtSensor (8), stopScript (255), clear (0). Every other command code is acknowledged as done
+  without doing anything, so a client never sits in its 300 s wait.
+- servoJ's lookahead and gain are not modelled: the target goes straight to the arm's joint PD servos.
+
+Frames and units: world = robot base frame; m, rad, s, N, N m. `ft_raw_wrench` is the simulated sensor
+reading in the sensor frame (bias, tool weight and noise included). `actual_TCP_force` is that reading
+minus the wrench at the last zeroFtSensor, rotated into the base frame (torques about the sensor
+origin, not the TCP: an approximation of UR's payload-compensated TCP wrench).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import socket
+import struct
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from . import protocol as P
+
+RTDE_PORT = 30004
+DASHBOARD_PORT = 29999
+SCRIPT_PORT = 30003
+
+# output_int_register_0 values of ur_rtde's control script.
+STATE_READY = 1
+STATE_DONE = 2
+# runtime_state values.
+RUNTIME_STOPPED = 1
+RUNTIME_PLAYING = 2
+
+CMD_CLEAR = 0
+CMD_ZERO_FT = 8
+CMD_SERVOJ = 11
+CMD_SERVO_STOP = 16
+CMD_STOP_SCRIPT = 255
+#: Commands ur_rtde 1.6.5 treats as realtime (no handshake: the script processes them and stays ready).
+REALTIME_CMDS = frozenset({24, 11, 9, 10, 6, 25, 26, 27, 38, 58, 66, 67, 68, 69, 70, 71})
+
+
+# --------------------------------------------------------------------------------------------------
+# The simulated arm
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class ArmState:
+    """One physics sample. t (s), q (rad), qd (rad/s), q_target (rad), tcp_pose [x y z rx ry rz]
+    (m, axis-angle rad; base frame), wrench_raw (N, N m; sensor frame), R_ws (base <- sensor)."""
+
+    t: float
+    q: np.ndarray
+    qd: np.ndarray
+    q_target: np.ndarray
+    tcp_pose: np.ndarray
+    wrench_raw: np.ndarray
+    R_ws: np.ndarray
+
+
+class RobotModel(Protocol):
+    """What the emulator needs from a simulation: joint targets in, state out, fixed time step."""
+
+    dt: float  #: s per `step`
+
+    def reset(self, q0: np.ndarray) -> None: ...
+    def set_target(self, q: np.ndarray) -> None: ...
+    def step(self) -> None: ...
+    def state(self) -> ArmState: ...
+
+
+class SimArm:
+    """RobotModel on the project's SimBackend (MuJoCo cell of a scenario)."""
+
+    def __init__(self, scenario_name: str = "plane", seed: int = 0) -> None:
+        import mujoco
+
+        from .. import model as scene_model
+        from ..backends.sim import SimBackend
+        from ..scenario import load_scenario
+
+        self._mujoco = mujoco
+        self.scenario = load_scenario(scenario_name)
+        self.sim = SimBackend(self.scenario, seed=seed)
+        self.dt = self.sim.control_dt
+        pre = scene_model.ROBOT_PREFIX
+        m = self.sim.model
+        self._tcp = m.site(pre + scene_model.TCP_SITE).id
+        self._ft = m.site(pre + scene_model.FT_SITE).id
+        self._last = None
+
+    def reset(self, q0: np.ndarray) -> None:
+        self._last = self.sim.reset(np.asarray(q0, dtype=float))
+
+    def set_target(self, q: np.ndarray) -> None:
+        self.sim.command(np.asarray(q, dtype=float))
+
+    def step(self) -> None:
+        self.sim.step()
+        self._last = self.sim.read()
+
+    def state(self) -> ArmState:
+        d = self.sim.data
+        r = self._last if self._last is not None else self.sim.read()
+        R_tcp = d.site_xmat[self._tcp].reshape(3, 3)
+        quat = np.empty(4)
+        self._mujoco.mju_mat2Quat(quat, R_tcp.ravel())
+        rotvec = np.empty(3)
+        self._mujoco.mju_quat2Vel(rotvec, quat, 1.0)
+        return ArmState(t=float(d.time), q=r.q, qd=r.qd, q_target=d.ctrl[:6].copy(),
+                        tcp_pose=np.concatenate([d.site_xpos[self._tcp], rotvec]),
+                        wrench_raw=r.wrench, R_ws=d.site_xmat[self._ft].reshape(3, 3).copy())
+
+
+# --------------------------------------------------------------------------------------------------
+# Configuration
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class Faults:
+    """Fault injection; every time is in s after the first servoJ (the start of motion).
+
+    drop_after: close every connection and stop listening (the link is lost).
+    late_after/late_gap: stop streaming data packages for late_gap s (stays under ur_rtde's 2.5 s).
+    spike_after/spike_force/spike_duration: add spike_force (N) along the sensor z axis to the wrench.
+    silent: accept TCP connections on all ports and never answer (a port that hangs ur_rtde).
+    """
+
+    drop_after: float | None = None
+    late_after: float | None = None
+    late_gap: float = 0.3
+    spike_after: float | None = None
+    spike_force: float = 300.0
+    spike_duration: float = 0.2
+    silent: bool = False
+
+
+@dataclass
+class EmulatorConfig:
+    """host: loopback address to bind (127.x.y.z only). version: controller version reported by `v`
+    (5.15 -> e-Series, 500 Hz default; 3.x -> CB3, 125 Hz). q0: start joint angles (rad).
+    lifetime: exit after this many s (None: run until SIGTERM/SIGINT) so a stuck test cannot leak it."""
+
+    host: str = "127.0.0.1"
+    version: tuple[int, int, int, int] = (5, 15, 0, 11)
+    scenario: str = "plane"
+    q0: tuple[float, ...] | None = None
+    serial: str = "20235500001"
+    lifetime: float | None = None
+    faults: Faults = field(default_factory=Faults)
+    ports: tuple[int, int, int] = (RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT)
+
+
+# --------------------------------------------------------------------------------------------------
+# Controller state shared by all sessions, and the script's register protocol
+# --------------------------------------------------------------------------------------------------
+class Controller:
+    """The emulated controller: physics loop, registers, runtime state. Thread-safe via `lock`."""
+
+    def __init__(self, arm: RobotModel, cfg: EmulatorConfig) -> None:
+        self.arm = arm
+        self.cfg = cfg
+        self.lock = threading.RLock()
+        self.runtime_state = RUNTIME_STOPPED  # so that ur_rtde uploads its script (no stop-first path)
+        self.in_int = [0] * 48
+        self.in_double = [0.0] * 48
+        self.out_int = [0] * 48
+        self.out_double = [0.0] * 48
+        self.reg_offset = 0
+        self.ft_zero = np.zeros(6)
+        self.t_motion: float | None = None  # arm time of the first servoJ
+        self.log: list[str] = []
+        self.state = arm.state()
+        self.stop = threading.Event()
+
+    # --- script emulation (what ur_rtde's rtde_control.script does with the registers) ---------
+    def program_started(self) -> None:
+        with self.lock:
+            self.runtime_state = RUNTIME_PLAYING
+            self.out_int[self.reg_offset] = STATE_READY
+            self.log.append("program started")
+
+    def program_stopped(self) -> None:
+        with self.lock:
+            self.runtime_state = RUNTIME_STOPPED
+            self.arm.set_target(self.state.q)  # the arm holds where it is
+
+    def on_inputs(self, values: dict[str, object]) -> None:
+        """A client wrote input registers: store them and run the script's command dispatch."""
+        with self.lock:
+            for name, v in values.items():
+                t = P.register_type(name, "input")
+                if t is None:
+                    continue
+                idx = int(name.rsplit("_", 1)[1])
+                if t == "INT32":
+                    self.in_int[idx] = int(v)  # type: ignore[call-overload]
+                elif t == "DOUBLE":
+                    self.in_double[idx] = float(v)  # type: ignore[arg-type]
+            if self.runtime_state == RUNTIME_PLAYING and any(n.startswith("input_int_register_") for n in values):
+                self._dispatch()
+
+    def _dispatch(self) -> None:
+        o = self.reg_offset
+        cmd = self.in_int[o]
+        d = self.in_double[o:o + 11]
+        state = o  # output_int_register index of the state
+        if cmd == CMD_SERVOJ:
+            if self.t_motion is None:
+                self.t_motion = self.state.t
+            self.arm.set_target(np.array(d[:6]))
+            self.out_int[state] = STATE_READY
+        elif cmd in REALTIME_CMDS:
+            self.out_int[state] = STATE_READY  # other realtime commands: accepted, not modelled
+        elif cmd == CMD_CLEAR:
+            self.out_int[state] = STATE_READY
+        elif cmd == CMD_STOP_SCRIPT:
+            self.log.append("stopScript")
+            self.program_stopped()
+        elif self.out_int[state] != STATE_DONE:  # a handshake command runs once until cleared
+            if cmd == CMD_SERVO_STOP:
+                self.arm.set_target(self.state.q)
+                self.log.append("servoStop")
+            elif cmd == CMD_ZERO_FT:
+                self.ft_zero = self.state.wrench_raw.copy()
+                self.log.append("zeroFtSensor")
+            else:
+                self.log.append(f"command {cmd} acknowledged, not emulated")
+            self.out_int[state] = STATE_DONE
+
+    # --- physics ---------------------------------------------------------------------------------
+    def motion_time(self) -> float | None:
+        """s since the first servoJ (fault clock), None before."""
+        return None if self.t_motion is None else self.state.t - self.t_motion
+
+    def run_physics(self) -> None:
+        """Step the arm in real time until `stop` is set (resynchronises instead of catching up)."""
+        dt = self.arm.dt
+        next_t = time.monotonic()
+        while not self.stop.is_set():
+            with self.lock:
+                self.arm.step()
+                s = self.arm.state()
+                f = self.cfg.faults
+                mt = self.motion_time()
+                if f.spike_after is not None and mt is not None and f.spike_after <= mt < f.spike_after + f.spike_duration:
+                    s.wrench_raw = s.wrench_raw + np.array([0, 0, f.spike_force, 0, 0, 0])
+                self.state = s
+            next_t += dt
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.05:
+                next_t = time.monotonic()
+
+    # --- outputs -----------------------------------------------------------------------------------
+    def outputs(self) -> dict[str, object]:
+        """Current value of every output the emulator models (others are sent as zeros)."""
+        with self.lock:
+            s = self.state
+            w = s.wrench_raw - self.ft_zero
+            R = s.R_ws
+            tcp_force = np.concatenate([R @ w[:3], R @ w[3:]])
+            running = self.runtime_state == RUNTIME_PLAYING
+            out: dict[str, object] = {
+                "timestamp": s.t,
+                "actual_q": s.q, "actual_qd": s.qd, "target_q": s.q_target, "target_qd": np.zeros(6),
+                "actual_TCP_pose": s.tcp_pose, "target_TCP_pose": s.tcp_pose,
+                "actual_TCP_force": tcp_force, "ft_raw_wrench": s.wrench_raw,
+                "robot_mode": 7, "safety_mode": 1, "joint_mode": [253] * 6,
+                "runtime_state": self.runtime_state,
+                # power on | program running (bit 1) | not teach button
+                "robot_status_bits": 0b0001 | (0b0010 if running else 0),
+                "safety_status_bits": 0b1,  # normal mode; protective/emergency stop bits clear
+                "speed_scaling": 1.0, "target_speed_fraction": 1.0, "actual_execution_time": 0.1,
+                "actual_main_voltage": 48.0, "actual_robot_voltage": 48.0,
+                "joint_temperatures": [30.0] * 6, "actual_joint_voltage": [48.0] * 6,
+                "payload": 1.35, "payload_cog": [0.0, 0.0, 0.0715],
+            }
+            for i in range(48):
+                out[f"output_int_register_{i}"] = self.out_int[i]
+                out[f"output_double_register_{i}"] = self.out_double[i]
+        return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Servers
+# --------------------------------------------------------------------------------------------------
+class _Conn:
+    """A client socket with a send lock (replies and the data stream share it)."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.lock = threading.Lock()
+        self.closed = False
+
+    def send(self, data: bytes) -> None:
+        with self.lock:
+            self.sock.sendall(data)
+
+    def close(self) -> None:
+        self.closed = True
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RDWR)
+        with contextlib.suppress(OSError):
+            self.sock.close()
+
+
+class Emulator:
+    """All three servers plus the physics thread; `start()` returns once every port listens."""
+
+    def __init__(self, cfg: EmulatorConfig, arm: RobotModel | None = None,
+                 echo: Callable[[str], None] | None = None) -> None:
+        if not cfg.host.startswith("127."):
+            raise ValueError(f"the emulator binds loopback addresses only (127.x.y.z), got {cfg.host!r}")
+        self.cfg = cfg
+        if arm is None:
+            arm = SimArm(cfg.scenario)
+        q0 = np.asarray(cfg.q0, dtype=float) if cfg.q0 is not None else default_q0(arm)
+        arm.reset(q0)
+        arm.set_target(q0)
+        self.ctl = Controller(arm, cfg)
+        self.echo = echo or (lambda s: None)
+        self._listeners: list[socket.socket] = []
+        self._conns: list[_Conn] = []
+        self._threads: list[threading.Thread] = []
+        self.dropped = threading.Event()
+
+    # --- lifecycle ---------------------------------------------------------------------------------
+    def start(self) -> None:
+        handlers = (self._serve_rtde, self._serve_dashboard, self._serve_script)
+        for port, handler in zip(self.cfg.ports, handlers, strict=True):
+            ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            ls.bind((self.cfg.host, port))
+            ls.listen(8)
+            ls.settimeout(0.1)
+            self._listeners.append(ls)
+            self._spawn(self._accept_loop, ls, handler)
+        self._spawn(self.ctl.run_physics)
+        self._spawn(self._fault_loop)
+
+    def shutdown(self) -> None:
+        self.ctl.stop.set()
+        self._close_all()
+        for t in self._threads:
+            t.join(timeout=1.0)
+
+    def _close_all(self) -> None:
+        for ls in self._listeners:
+            with contextlib.suppress(OSError):
+                ls.close()
+        for c in list(self._conns):
+            c.close()
+
+    def _spawn(self, fn: Callable[..., None], *args: object) -> None:
+        t = threading.Thread(target=fn, args=args, daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def _accept_loop(self, ls: socket.socket, handler: Callable[[_Conn], None]) -> None:
+        while not self.ctl.stop.is_set() and not self.dropped.is_set():
+            try:
+                sock, _ = ls.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.settimeout(None)
+            conn = _Conn(sock)
+            self._conns.append(conn)
+            if self.cfg.faults.silent:
+                continue  # hold the connection open and say nothing
+            self._spawn(self._guard, handler, conn)
+
+    def _guard(self, handler: Callable[[_Conn], None], conn: _Conn) -> None:
+        try:
+            handler(conn)
+        except (OSError, ValueError, struct.error):
+            pass
+        finally:
+            conn.close()
+
+    def _fault_loop(self) -> None:
+        f = self.cfg.faults
+        while not self.ctl.stop.wait(0.001):
+            mt = self.ctl.motion_time()
+            if f.drop_after is not None and mt is not None and mt >= f.drop_after and not self.dropped.is_set():
+                self.dropped.set()
+                self.echo(f"DROP {time.monotonic():.6f}")
+                self._close_all()
+
+    def _late(self) -> bool:
+        f = self.cfg.faults
+        mt = self.ctl.motion_time()
+        return f.late_after is not None and mt is not None and f.late_after <= mt < f.late_after + f.late_gap
+
+    # --- RTDE --------------------------------------------------------------------------------------
+    def _serve_rtde(self, conn: _Conn) -> None:
+        reader = P.PackageReader()
+        inputs: dict[int, P.Recipe] = {}
+        output: P.Recipe | None = None
+        freq = 500.0 if self.cfg.version[0] > 3 else 125.0
+        streaming = threading.Event()
+        while True:
+            data = conn.sock.recv(65536)
+            if not data:
+                streaming.clear()
+                return
+            for ptype, payload in reader.feed(data):
+                if ptype == P.REQUEST_PROTOCOL_VERSION:
+                    (ver,) = struct.unpack(">H", payload[:2])
+                    conn.send(P.uint8_reply(ptype, 1 if ver in (1, 2) else 0))
+                elif ptype == P.GET_URCONTROL_VERSION:
+                    conn.send(P.version_reply(*self.cfg.version))
+                elif ptype == P.CONTROL_PACKAGE_SETUP_OUTPUTS:
+                    freq, names = P.parse_setup_outputs(payload)
+                    types = [P.output_type(n) or "NOT_FOUND" for n in names]
+                    ok = "NOT_FOUND" not in types
+                    output = P.Recipe(1, tuple(names), tuple(types)) if ok else None
+                    conn.send(P.setup_reply(ptype, 1 if ok else 0, types))
+                elif ptype == P.CONTROL_PACKAGE_SETUP_INPUTS:
+                    names = P.split_names(payload)
+                    types = [P.input_type(n) or "NOT_FOUND" for n in names]
+                    if "NOT_FOUND" in types:
+                        conn.send(P.setup_reply(ptype, 0, types))
+                        continue
+                    rid = len(inputs) + 1  # ur_rtde hard-codes ids 1, 2, 3 ... in setup order
+                    inputs[rid] = P.Recipe(rid, tuple(names), tuple(types))
+                    if "input_int_register_24" in names:
+                        self.ctl.reg_offset = 24
+                    conn.send(P.setup_reply(ptype, rid, types))
+                elif ptype == P.CONTROL_PACKAGE_START:
+                    conn.send(P.uint8_reply(ptype, 1 if output is not None else 0))
+                    if output is not None and not streaming.is_set():
+                        streaming.set()
+                        self._spawn(self._stream, conn, output, freq, streaming)
+                elif ptype == P.CONTROL_PACKAGE_PAUSE:
+                    streaming.clear()
+                    conn.send(P.uint8_reply(ptype, 1))
+                elif ptype == P.DATA_PACKAGE:
+                    recipe = inputs.get(payload[0]) if payload else None
+                    if recipe is not None:
+                        self.ctl.on_inputs(recipe.unpack(payload))
+                elif ptype == P.TEXT_MESSAGE:
+                    pass
+                else:
+                    conn.send(P.text_message(f"unknown package type {ptype}", level=1))
+
+    def _stream(self, conn: _Conn, recipe: P.Recipe, freq: float, streaming: threading.Event) -> None:
+        period = 1.0 / max(freq, 1.0)
+        widths = [P.TYPE_WIDTH[t] for t in recipe.types]
+        next_t = time.monotonic()
+        while streaming.is_set() and not conn.closed and not self.ctl.stop.is_set():
+            if not self._late():
+                out = self.ctl.outputs()
+                values = [out.get(n, 0 if w == 1 else [0] * w) for n, w in zip(recipe.names, widths, strict=True)]
+                try:
+                    conn.send(P.pack(P.DATA_PACKAGE, recipe.pack(values)))
+                except OSError:
+                    return
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.05:
+                next_t = time.monotonic()
+
+    # --- dashboard ---------------------------------------------------------------------------------
+    def _serve_dashboard(self, conn: _Conn) -> None:
+        conn.send(b"Connected: Universal Robots Dashboard Server\n")
+        buf = b""
+        major, minor, bugfix, build = self.cfg.version
+        while True:
+            data = conn.sock.recv(4096)
+            if not data:
+                return
+            buf += data
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                cmd = line.decode(errors="replace").strip()
+                conn.send((self._dashboard_reply(cmd, (major, minor, bugfix, build)) + "\n").encode())
+
+    def _dashboard_reply(self, cmd: str, v: tuple[int, int, int, int]) -> str:
+        playing = self.ctl.runtime_state == RUNTIME_PLAYING
+        replies = {
+            "PolyscopeVersion": f"URSoftware {v[0]}.{v[1]}.{v[2]}.{v[3]} (emulated)",
+            "get serial number": self.cfg.serial,
+            "is in remote control": "true",
+            "robotmode": "Robotmode: RUNNING",
+            "safetystatus": "Safetystatus: NORMAL",
+            "safetymode": "Safetymode: NORMAL",
+            "programState": "PLAYING rtde_control" if playing else "STOPPED <unnamed>",
+            "running": "Program running: true" if playing else "Program running: false",
+            "power on": "Powering on", "brake release": "Brake releasing",
+            "close popup": "closing popup", "unlock protective stop": "Protective stop releasing",
+        }
+        if cmd == "stop":
+            self.ctl.program_stopped()
+            return "Stopped"
+        if cmd == "quit":
+            return "Disconnected"
+        return replies.get(cmd, f"could not understand: '{cmd}'")
+
+    # --- script port -------------------------------------------------------------------------------
+    def _serve_script(self, conn: _Conn) -> None:
+        """Swallow scripts; a complete `def ...():` ... `end` program counts as started (not run)."""
+        buf = b""
+        while True:
+            data = conn.sock.recv(1 << 16)
+            if not data:
+                return
+            buf += data
+            text = buf.decode(errors="replace")
+            if text.lstrip().startswith("def ") and text.rstrip().endswith("end"):
+                self.ctl.program_started()
+                self.echo(f"SCRIPT {len(buf)} bytes")
+                buf = b""
+
+
+def default_q0(arm: RobotModel) -> np.ndarray:
+    """Start pose: the scenario's start pose (above the nominal surface) if the arm knows its
+    scenario, else the project's home pose."""
+    from .. import model as scene_model
+
+    scn = getattr(arm, "scenario", None)
+    if scn is None:
+        return np.array(scene_model.HOME_Q)
+    from ..backends.sim import nominal_surface
+    from ..kinematics import Kinematics
+    from ..path import tool_rotation
+
+    nominal = nominal_surface(scn)
+    s0, h0 = scn.path.s_start, scn.path.start_height
+    return Kinematics().solve_ik(np.array(scene_model.HOME_Q), nominal.point(s0) + h0 * nominal.normal(s0),
+                                 tool_rotation(nominal, s0))
+
+
+# --------------------------------------------------------------------------------------------------
+# Command line (also what `cfpc-bench emulate` calls)
+# --------------------------------------------------------------------------------------------------
+def serve(cfg: EmulatorConfig, echo: Callable[[str], None] = print) -> int:
+    """Run an emulator until SIGINT/SIGTERM or cfg.lifetime; prints `READY host` once listening."""
+    emu = Emulator(cfg, echo=lambda s: (echo(s), sys.stdout.flush()))
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    try:
+        emu.start()
+    except OSError as exc:
+        echo(f"ERROR cannot listen on {cfg.host} ports {cfg.ports}: {exc}")
+        sys.stdout.flush()
+        emu.shutdown()
+        return 2
+    echo(f"READY {cfg.host}")
+    sys.stdout.flush()
+    done.wait(cfg.lifetime)
+    emu.shutdown()
+    for line in emu.ctl.log:
+        echo(f"LOG {line}")
+    sys.stdout.flush()
+    return 0
+
+
+def _opt(x: str | None) -> float | None:
+    return None if x is None else float(x)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="cfpc-emulate", description=__doc__.splitlines()[0])
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--scenario", default="plane")
+    ap.add_argument("--version", default="5.15.0.11", help="controller version, e.g. 5.15.0.11 or 3.15.8.0")
+    ap.add_argument("--lifetime", type=float, default=None, help="exit after this many s")
+    ap.add_argument("--drop-after", default=None)
+    ap.add_argument("--late-after", default=None)
+    ap.add_argument("--late-gap", type=float, default=0.3)
+    ap.add_argument("--spike-after", default=None)
+    ap.add_argument("--spike-force", type=float, default=300.0)
+    ap.add_argument("--silent", action="store_true")
+    a = ap.parse_args(argv)
+    parts = [int(x) for x in a.version.split(".")] + [0, 0, 0]
+    faults = Faults(drop_after=_opt(a.drop_after), late_after=_opt(a.late_after), late_gap=a.late_gap,
+                    spike_after=_opt(a.spike_after), spike_force=a.spike_force, silent=a.silent)
+    cfg = EmulatorConfig(host=a.host, version=tuple(parts[:4]), scenario=a.scenario,  # type: ignore[arg-type]
+                         lifetime=a.lifetime, faults=faults)
+    return serve(cfg)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,360 @@
+"""Rerun recordings of a run: streamed while it goes (`RerunRecorder`) or from a saved trace (`log_trace`).
+
+Timelines
+  tick       sequence   control tick = trace row index (one row per tick on every per-tick entity)
+  sim_time   duration   simulated (or robot) time `t` of the tick, s
+
+Entity paths (stable; each per-tick entity holds one row per control tick):
+  force/f_meas          Scalars (1)  N      filtered contact force along the force axis (compressive > 0)
+  force/f_des           Scalars (1)  N      desired contact force
+  force/f_true          Scalars (1)  N      simulated contact force (NaN on hardware)
+  force/error           Scalars (1)  N      f_des - f_meas
+  wrench/raw/sensor     Scalars (6)  N, N m [Fx Fy Fz Mx My Mz] raw F/T (bias/gravity compensated), sensor frame
+  wrench/raw/world      Scalars (6)  N, N m the same rotated into world by tcp_quat (sensor and TCP share axes)
+  wrench/filt/sensor    Scalars (6)  N, N m Kalman-filtered wrench, sensor frame
+  wrench/filt/world     Scalars (6)  N, N m Kalman-filtered wrench, world frame
+  kalman/innovation     Scalars (6)  N, N m Kalman innovation y - H x_pred, sensor frame
+  selection/s_w         Scalars (6)  1      CFPC weights per tool axis [x y z rx ry rz] (1 = position)
+  selection/s_bin       Scalars (1)  1      HFPC binary selection on the force axis
+  adaptive/q_b          Scalars (1)  m/s    adaptive impedance term Q_b
+  adaptive/q_k          Scalars (1)  m      adaptive impedance term Q_k
+  height/h_pos, height/h_force, height/h_cmd   Scalars (1)  m  heights along the surface normal
+  path/s                Scalars (1)  m      path coordinate of the reference
+  position/tcp          Scalars (3)  m      measured TCP position [x y z], world
+  position/ref          Scalars (3)  m      position reference, world
+  position/cmd          Scalars (3)  m      blended position command sent to IK, world
+  position/error        Scalars (3)  m      tcp - ref, world
+  contact/state         Scalars (1)  1      contact detector (1 = contact)
+  world                 ViewCoordinates (static) right-handed, z up
+  world/arm/<body>/<geom>, world/tool/<body>/<geom>   link/tool geometry (static shape in the geom
+                        frame) + Transform3D per tick from the traced joint angles q (needs the MjModel)
+  world/surface/<geom>, world/floor   static workpiece and floor (see `scene3d`)
+  world/tcp             Points3D per tick  measured TCP, world
+  world/ref             Points3D per tick  position reference, world
+  world/contact         Points3D per tick  contact point (the TCP, lowest point of the disc) while in
+                        contact; an empty row otherwise
+  world/force           Arrows3D per tick  force the surface exerts on the tool, from the TCP, world,
+                        drawn at FORCE_ARROW_SCALE m/N
+  world/path/tcp, world/path/ref   LineStrips3D (static, written at the end) whole TCP/reference path
+  meta                  TextDocument (static)  meta.json of the run (scenario, controller, estimator)
+  recording property `cfpc`  the same meta flattened to `a.b.c` keys (scalars; other values as JSON)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal
+from urllib.parse import urlparse
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from scipy.spatial.transform import Rotation
+
+from ..trace import Trace
+
+Mode = Literal["spawn", "save", "connect"]
+Notify = Callable[[str], None]
+
+APP_ID = "cfpc-bench"
+TICK = "tick"
+SIM_TIME = "sim_time"
+DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
+DEFAULT_RRD = Path("cfpc_run.rrd")
+FORCE_ARROW_SCALE = 0.005  # m per N: a 20 N contact force draws a 10 cm arrow
+WRENCH_NAMES = ["Fx (N)", "Fy (N)", "Fz (N)", "Mx (N m)", "My (N m)", "Mz (N m)"]
+AXIS_NAMES = ["x", "y", "z", "rx", "ry", "rz"]
+XYZ = ["x (m)", "y (m)", "z (m)"]
+
+
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr)
+
+
+# --- what goes where ------------------------------------------------------------------------------
+
+def _rotate_to_world(quat_wxyz: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """Rotate (n,6) sensor-frame wrenches into world with (n,4) TCP quaternions (w,x,y,z); NaN-safe."""
+    out = np.full_like(wrench, np.nan)
+    ok = np.all(np.isfinite(quat_wxyz), axis=1) & (np.linalg.norm(quat_wxyz, axis=1) > 0)
+    if ok.any():
+        r = Rotation.from_quat(quat_wxyz[ok][:, [1, 2, 3, 0]])
+        out[ok, :3] = r.apply(wrench[ok, :3])
+        out[ok, 3:] = r.apply(wrench[ok, 3:])
+    return out
+
+
+#: entity -> (function of the trace rows [a, b) giving (n,) or (n,k) values, series names).
+SERIES: dict[str, tuple[Callable[[Trace, int, int], np.ndarray], list[str]]] = {
+    "force/f_meas": (lambda tr, a, b: tr["f_meas"][a:b], ["f_meas (N)"]),
+    "force/f_des": (lambda tr, a, b: tr["f_des"][a:b], ["f_des (N)"]),
+    "force/f_true": (lambda tr, a, b: tr["f_true"][a:b], ["f_true (N)"]),
+    "force/error": (lambda tr, a, b: tr["f_des"][a:b] - tr["f_meas"][a:b], ["f_des - f_meas (N)"]),
+    "wrench/raw/sensor": (lambda tr, a, b: tr["wrench_raw"][a:b], WRENCH_NAMES),
+    "wrench/raw/world": (lambda tr, a, b: _rotate_to_world(tr["tcp_quat"][a:b], tr["wrench_raw"][a:b]),
+                         WRENCH_NAMES),
+    "wrench/filt/sensor": (lambda tr, a, b: tr["wrench_filt"][a:b], WRENCH_NAMES),
+    "wrench/filt/world": (lambda tr, a, b: tr["wrench_world"][a:b], WRENCH_NAMES),
+    "kalman/innovation": (lambda tr, a, b: tr["innovation"][a:b], WRENCH_NAMES),
+    "selection/s_w": (lambda tr, a, b: tr["s_w"][a:b], [f"s_w {ax}" for ax in AXIS_NAMES]),
+    "selection/s_bin": (lambda tr, a, b: tr["s_bin"][a:b], ["s_bin (HFPC)"]),
+    "adaptive/q_b": (lambda tr, a, b: tr["q_b"][a:b], ["Q_b (m/s)"]),
+    "adaptive/q_k": (lambda tr, a, b: tr["q_k"][a:b], ["Q_k (m)"]),
+    "height/h_pos": (lambda tr, a, b: tr["h_pos"][a:b], ["h_pos (m)"]),
+    "height/h_force": (lambda tr, a, b: tr["h_force"][a:b], ["h_force (m)"]),
+    "height/h_cmd": (lambda tr, a, b: tr["h_cmd"][a:b], ["h_cmd (m)"]),
+    "path/s": (lambda tr, a, b: tr["s_path"][a:b], ["s (m)"]),
+    "position/tcp": (lambda tr, a, b: tr["tcp_pos"][a:b], XYZ),
+    "position/ref": (lambda tr, a, b: tr["ref_pos"][a:b], XYZ),
+    "position/cmd": (lambda tr, a, b: tr["cmd_pos"][a:b], XYZ),
+    "position/error": (lambda tr, a, b: tr["tcp_pos"][a:b] - tr["ref_pos"][a:b],
+                       ["ex (m)", "ey (m)", "ez (m)"]),
+    "contact/state": (lambda tr, a, b: tr["contact"][a:b], ["contact"]),
+}
+
+#: Per-tick 3D entities without the arm (the arm's paths depend on the model, see `scene3d`).
+WORLD_ENTITIES = ("world/tcp", "world/ref", "world/contact", "world/force")
+
+_COLORS = {  # fixed colours so that HFPC/CFPC screenshots look alike
+    "force/f_meas": [31, 119, 180], "force/f_des": [20, 20, 20], "force/f_true": [255, 127, 14],
+    "force/error": [214, 39, 40], "selection/s_bin": [148, 103, 189], "contact/state": [44, 160, 44],
+}
+
+
+def default_blueprint() -> rrb.Blueprint:
+    """Opening layout: force tracking, weights and position error on the left, the 3D cell on the right;
+    wrenches, Kalman, adaptive terms and heights in tabs below."""
+    left = rrb.Vertical(
+        rrb.TimeSeriesView(origin="/force", contents=["+ $origin/**", "- /force/error"],
+                           name="Force tracking (N)"),
+        rrb.TimeSeriesView(origin="/selection", name="Weights s_w, s_bin (1 = position)"),
+        rrb.TimeSeriesView(origin="/position/error", name="TCP position error, world (m)"),
+        rrb.Tabs(
+            rrb.TimeSeriesView(origin="/force/error", name="Force error (N)"),
+            rrb.TimeSeriesView(origin="/wrench/filt/sensor", name="Wrench filt, sensor"),
+            rrb.TimeSeriesView(origin="/wrench/raw/sensor", name="Wrench raw, sensor"),
+            rrb.TimeSeriesView(origin="/wrench/filt/world", name="Wrench filt, world"),
+            rrb.TimeSeriesView(origin="/kalman", name="Kalman innovation"),
+            rrb.TimeSeriesView(origin="/adaptive", name="Q_b (m/s), Q_k (m)"),
+            rrb.TimeSeriesView(origin="/height", name="Heights (m)"),
+        ),
+        row_shares=[3, 2, 2, 2],
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(left, rrb.Spatial3DView(origin="/world", name="Cell (3D, world)"),
+                       column_shares=[1, 1]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=SIM_TIME),
+    )
+
+
+# --- opening a recording --------------------------------------------------------------------------
+
+def display_available() -> bool:
+    """Whether a native viewer window can open here (Linux: X11 or Wayland; macOS/Windows: assumed)."""
+    if sys.platform.startswith("linux"):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
+def _viewer_listening(url: str, timeout: float = 0.5) -> bool:
+    u = urlparse(url.replace("rerun+", "", 1))
+    try:
+        with socket.create_connection((u.hostname or "127.0.0.1", u.port or 9876), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def open_recording(mode: Mode, path: str | Path | None = None, *, url: str | None = None,
+                   recording_id: str | None = None, blueprint: rrb.Blueprint | None = None,
+                   notify: Notify = _stderr) -> tuple[rr.RecordingStream, Mode, Path | None]:
+    """Open a recording stream on its own (not the global one) and return (stream, mode used, rrd path).
+
+    mode 'save' writes `path` (an .rrd file; `DEFAULT_RRD` if None); 'spawn' starts a viewer (or reuses one
+    already listening on port 9876); 'connect' streams to a running viewer at `url` (gRPC, default
+    DEFAULT_URL). Without a display (spawn) or without a viewer listening (connect) this falls back to
+    'save' at `path` and says so through `notify`; nothing raises for a missing viewer.
+    """
+    bp = blueprint if blueprint is not None else default_blueprint()
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id or str(uuid.uuid4()))
+    rrd = Path(path) if path is not None else DEFAULT_RRD
+    reason = ""
+    if mode == "spawn":
+        if not display_available():
+            reason = "no display (DISPLAY/WAYLAND_DISPLAY unset), cannot open the Rerun viewer"
+        else:
+            try:
+                rec.spawn(default_blueprint=bp)
+                return rec, "spawn", None
+            except Exception as e:  # viewer binary missing or failing to start: still record the run
+                reason = f"could not spawn the Rerun viewer ({e})"
+    elif mode == "connect":
+        target = url or DEFAULT_URL
+        # connect_grpc never fails for a missing viewer (it buffers); probe so that data isn't lost.
+        if _viewer_listening(target):
+            rec.connect_grpc(target, default_blueprint=bp)
+            return rec, "connect", None
+        reason = f"no Rerun viewer listening at {target}"
+    elif mode != "save":
+        raise ValueError(f"unknown Rerun mode {mode!r}; allowed: spawn, save, connect")
+    if reason:
+        notify(f"cfpc-bench: {reason}; saving the recording to {rrd} instead "
+               f"(open it later with `cfpc-bench view {rrd}`).")
+    rrd.parent.mkdir(parents=True, exist_ok=True)
+    rec.save(rrd, default_blueprint=bp)
+    return rec, "save", rrd
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested meta -> {'a.b.c': scalar}; lists and other values become JSON text."""
+    out: dict[str, Any] = {}
+    if isinstance(d, dict):
+        for k, v in d.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+        return out
+    key = prefix[:-1] or "value"
+    if isinstance(d, bool | int | float | str):
+        out[key] = d
+    elif d is not None:
+        out[key] = json.dumps(d, default=str)
+    return out
+
+
+# --- the observer ---------------------------------------------------------------------------------
+
+class RerunRecorder:
+    """Streams a run into Rerun; the runner calls `on_start`, then `on_ticks` every K ticks, then `on_end`.
+
+    mode/path: see `open_recording` (`path` is the .rrd to write for 'save' and the fallback otherwise).
+    meta: scenario/controller/estimator parameters (JSON-serialisable), stored in the recording.
+    mj_model: the scene's MjModel for the 3D arm; None logs the 3D points/arrow without the arm.
+    `mode_used` and `rrd_path` tell what actually happened (e.g. spawn fell back to save).
+    """
+
+    def __init__(self, mode: Mode, path: str | Path | None, meta: dict[str, Any] | None = None,
+                 mj_model: Any = None, *, url: str | None = None, notify: Notify = _stderr) -> None:
+        self.meta = dict(meta or {})
+        self.rec, self.mode_used, self.rrd_path = open_recording(mode, path, url=url, notify=notify)
+        self._poser = None
+        if mj_model is not None:
+            from .scene3d import ArmPoser  # mujoco only when the 3D arm is wanted
+            self._poser = ArmPoser(mj_model)
+        self._closed = False
+
+    # static content: styles, geometry, meta
+    def on_start(self, trace: Trace) -> None:
+        """Log everything static: view coordinates, series names/colours, model geometry, meta."""
+        rec = self.rec
+        meta = {**trace.meta, **self.meta}
+        scen = meta.get("scenario")
+        name = meta.get("name") or (scen.get("name") if isinstance(scen, dict) else None)
+        if name:
+            rec.send_recording_name(str(name))
+        rec.log("meta", rr.TextDocument(f"```json\n{json.dumps(meta, indent=2, default=str)}\n```",
+                                        media_type=rr.MediaType.MARKDOWN), static=True)
+        flat = _flatten(meta)
+        if flat:
+            rec.send_property("cfpc", rr.AnyValues(**flat))
+        for ent, (_, names) in SERIES.items():
+            color = _COLORS.get(ent)
+            rec.log(ent, rr.SeriesLines(names=names, colors=[color] if color else None), static=True)
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log("world/tcp", rr.Points3D.from_fields(radii=[0.004], colors=[[31, 119, 180]]), static=True)
+        rec.log("world/ref", rr.Points3D.from_fields(radii=[0.003], colors=[[20, 20, 20]]), static=True)
+        rec.log("world/contact", rr.Points3D.from_fields(radii=[0.006], colors=[[214, 39, 40]]), static=True)
+        rec.log("world/force", rr.Arrows3D.from_fields(radii=[0.003], colors=[[214, 39, 40]]), static=True)
+        if self._poser is not None:
+            self._log_geometry()
+
+    def _log_geometry(self) -> None:
+        from .scene3d import geom_archetype
+        p = self._poser
+        for e in p.entities:
+            self.rec.log(e.path, geom_archetype(p.m, e.geom_id), static=True)
+            if not e.moving:
+                pos, quat = p.static_pose(e.geom_id)
+                self.rec.log(e.path, rr.Transform3D(translation=pos, quaternion=quat), static=True)
+
+    def _indexes(self, trace: Trace, a: int, b: int) -> list[rr.TimeColumn]:
+        return [rr.TimeColumn(TICK, sequence=np.arange(a, b)),
+                rr.TimeColumn(SIM_TIME, duration=np.nan_to_num(trace["t"][a:b]))]
+
+    def on_ticks(self, trace: Trace, start: int, stop: int) -> None:
+        """Send rows [start, stop) of the trace as columns (one row per tick on every per-tick entity)."""
+        if stop <= start:
+            return
+        rec, idx = self.rec, self._indexes(trace, start, stop)
+        for ent, (fn, _) in SERIES.items():
+            rec.send_columns(ent, indexes=idx, columns=rr.Scalars.columns(scalars=fn(trace, start, stop)))
+        tcp = trace["tcp_pos"][start:stop]
+        rec.send_columns("world/tcp", indexes=idx, columns=rr.Points3D.columns(positions=tcp))
+        rec.send_columns("world/ref", indexes=idx,
+                         columns=rr.Points3D.columns(positions=trace["ref_pos"][start:stop]))
+        in_contact = trace["contact"][start:stop] == 1
+        rec.send_columns("world/contact", indexes=idx,
+                         columns=rr.Points3D.columns(positions=tcp[in_contact]).partition(
+                             in_contact.astype(np.int32)))
+        force = np.nan_to_num(trace["wrench_world"][start:stop, :3]) * FORCE_ARROW_SCALE
+        rec.send_columns("world/force", indexes=idx,
+                         columns=rr.Arrows3D.columns(vectors=force, origins=np.nan_to_num(tcp)))
+        if self._poser is not None:
+            pos, quat = self._poser.poses(trace["q"][start:stop])
+            for k, e in enumerate(self._poser.moving):
+                rec.send_columns(e.path, indexes=idx,
+                                 columns=rr.Transform3D.columns(translation=pos[k], quaternion=quat[k]))
+
+    def on_end(self, trace: Trace) -> Path | None:
+        """Log the whole TCP/reference paths, flush and close; returns the .rrd path when one was written."""
+        if self._closed:
+            return self.rrd_path
+        for ent, ch, color in (("world/path/tcp", "tcp_pos", [31, 119, 180]),
+                               ("world/path/ref", "ref_pos", [20, 20, 20])):
+            pts = trace[ch]
+            pts = pts[np.all(np.isfinite(pts), axis=1)]
+            if len(pts) > 1:
+                self.rec.log(ent, rr.LineStrips3D([pts], colors=[color], radii=[0.0008]), static=True)
+        self.rec.flush()
+        self.rec.disconnect()  # writes the rrd footer, so the file is complete and indexable
+        self._closed = True
+        return self.rrd_path
+
+
+def log_trace(trace: Trace, path: str | Path, mj_model: Any = None, *, batch: int = 1000) -> Path:
+    """Write a saved trace to the .rrd file `path` in one go (same entities as a streamed run)."""
+    rec = RerunRecorder("save", path, trace.meta, mj_model)
+    rec.on_start(trace)
+    for a in range(0, trace.n, batch):
+        rec.on_ticks(trace, a, min(a + batch, trace.n))
+    rec.on_end(trace)
+    return Path(path)
+
+
+def view_rrd(path: str | Path, notify: Notify = _stderr) -> int:
+    """Open a saved recording in the native viewer; headless, print what it holds instead. Exit code."""
+    path = Path(path)
+    if not path.is_file():
+        notify(f"cfpc-bench: no such recording: {path}")
+        return 2
+    if display_available():
+        exe = shutil.which("rerun")
+        cmd = [exe, str(path)] if exe else [sys.executable, "-m", "rerun", str(path)]
+        return subprocess.call(cmd)
+    from .rrd_read import entity_rows
+
+    rows = entity_rows(path)
+    notify(f"cfpc-bench: no display (DISPLAY/WAYLAND_DISPLAY unset), cannot open the Rerun viewer. "
+           f"{path} holds {len(rows)} per-tick entities; open it on a machine with a display "
+           f"(`rerun {path.name}`), or serve it to a browser with `rerun --web-viewer {path}`.")
+    for ent, n in sorted(rows.items()):
+        notify(f"  {ent}: {n} ticks")
+    return 0
