@@ -29,15 +29,17 @@ FRICTION_V_EPS = 0.005
 
 
 def true_surface(scn: Scenario) -> SurfaceGeometry:
-    """The surface as it really is (nominal shifted by the scenario's offset)."""
-    return nominal_surface(scn).shifted(scn.surface.offset)
+    """The surface as it really is: nominal shifted by the scenario's offset, with its step if any."""
+    c = scn.surface
+    return SurfaceGeometry(kind=c.kind, origin=c.origin, angle=np.deg2rad(c.angle_deg), radius=c.radius,
+                           step_height=c.step_height, step_at=c.step_at, offset=c.offset)
 
 
 def nominal_surface(scn: Scenario) -> SurfaceGeometry:
-    """The surface as the controller believes it to be."""
+    """The surface as the controller believes it to be: at its nominal place and, for the stepped
+    surface, flat (the step is part of what the controller does not know)."""
     c = scn.surface
-    return SurfaceGeometry(kind=c.kind, origin=c.origin, angle=np.deg2rad(c.angle_deg), radius=c.radius,
-                           step_height=c.step_height if c.kind == "stepped" else 0.0, step_at=c.step_at)
+    return SurfaceGeometry(kind=c.kind, origin=c.origin, angle=np.deg2rad(c.angle_deg), radius=c.radius)
 
 
 class SimBackend:

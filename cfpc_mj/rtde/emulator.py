@@ -158,7 +158,8 @@ class Faults:
 class EmulatorConfig:
     """host: loopback address to bind (127.x.y.z only). version: controller version reported by `v`
     (5.15 -> e-Series, 500 Hz default; 3.x -> CB3, 125 Hz). q0: start joint angles (rad).
-    lifetime: exit after this many s (None: run until SIGTERM/SIGINT) so a stuck test cannot leak it."""
+    lifetime: exit after this many s (None: run until SIGTERM/SIGINT) so a stuck test cannot leak it.
+    log_recipes: echo every recipe a client sets up (`RECIPE O|I id freq names`)."""
 
     host: str = "127.0.0.1"
     version: tuple[int, int, int, int] = (5, 15, 0, 11)
@@ -166,6 +167,7 @@ class EmulatorConfig:
     q0: tuple[float, ...] | None = None
     serial: str = "20235500001"
     lifetime: float | None = None
+    log_recipes: bool = False
     faults: Faults = field(default_factory=Faults)
     ports: tuple[int, int, int] = (RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT)
 
@@ -438,6 +440,8 @@ class Emulator:
                     types = [P.output_type(n) or "NOT_FOUND" for n in names]
                     ok = "NOT_FOUND" not in types
                     output = P.Recipe(1, tuple(names), tuple(types)) if ok else None
+                    if self.cfg.log_recipes:
+                        self.echo(f"RECIPE O 1 {freq:g} {','.join(names)}")
                     conn.send(P.setup_reply(ptype, 1 if ok else 0, types))
                 elif ptype == P.CONTROL_PACKAGE_SETUP_INPUTS:
                     names = P.split_names(payload)
@@ -447,6 +451,8 @@ class Emulator:
                         continue
                     rid = len(inputs) + 1  # ur_rtde hard-codes ids 1, 2, 3 ... in setup order
                     inputs[rid] = P.Recipe(rid, tuple(names), tuple(types))
+                    if self.cfg.log_recipes:
+                        self.echo(f"RECIPE I {rid} - {','.join(names)}")
                     if "input_int_register_24" in names:
                         self.ctl.reg_offset = 24
                     conn.send(P.setup_reply(ptype, rid, types))
@@ -598,12 +604,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--spike-after", default=None)
     ap.add_argument("--spike-force", type=float, default=300.0)
     ap.add_argument("--silent", action="store_true")
+    ap.add_argument("--log-recipes", action="store_true")
     a = ap.parse_args(argv)
     parts = [int(x) for x in a.version.split(".")] + [0, 0, 0]
     faults = Faults(drop_after=_opt(a.drop_after), late_after=_opt(a.late_after), late_gap=a.late_gap,
                     spike_after=_opt(a.spike_after), spike_force=a.spike_force, silent=a.silent)
     cfg = EmulatorConfig(host=a.host, version=tuple(parts[:4]), scenario=a.scenario,  # type: ignore[arg-type]
-                         lifetime=a.lifetime, faults=faults)
+                         lifetime=a.lifetime, log_recipes=a.log_recipes, faults=faults)
     return serve(cfg)
 
 

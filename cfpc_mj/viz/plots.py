@@ -62,9 +62,9 @@ def force_figure(runs: Sequence[tuple[Path, Trace]], ctrl: str) -> plt.Figure:
     """Force tracking of one controller's runs: f_meas per run, f_des once per distinct profile."""
     fig, ax = plt.subplots(figsize=FIGSIZE)
     drawn: list[np.ndarray] = []
-    for run_dir, tr in runs:
+    for i, (run_dir, tr) in enumerate(runs):
         t = _time(tr)
-        ax.plot(t, tr["f_meas"], lw=1.2, label=f"f_meas {_label(run_dir, tr)}")
+        ax.plot(t, tr["f_meas"], lw=1.2, color=f"C{i}", label=f"f_meas {_label(run_dir, tr)}")
         f_des = tr["f_des"]
         if _finite(f_des) and not any(len(d) == len(f_des) and np.allclose(d, f_des, equal_nan=True)
                                       for d in drawn):
@@ -80,14 +80,14 @@ def force_figure(runs: Sequence[tuple[Path, Trace]], ctrl: str) -> plt.Figure:
 def position_figure(runs: Sequence[tuple[Path, Trace]]) -> plt.Figure:
     """Position tracking: x and z of TCP vs reference (world, m), and the error norm (mm)."""
     fig, axes = plt.subplots(3, 1, figsize=FIGSIZE_TALL, sharex=True)
-    for run_dir, tr in runs:
-        t, lab = _time(tr), _label(run_dir, tr)
+    for i, (run_dir, tr) in enumerate(runs):
+        t, lab, c = _time(tr), _label(run_dir, tr), f"C{i}"  # one colour per run on every axis
         for ax, k, name in ((axes[0], 0, "x"), (axes[1], 2, "z")):
-            line, = ax.plot(t, tr["tcp_pos"][:, k], lw=1.2, label=f"TCP {lab}")
-            ax.plot(t, tr["ref_pos"][:, k], "--", lw=1.0, color=line.get_color(), label=f"reference {lab}")
+            ax.plot(t, tr["tcp_pos"][:, k], lw=1.2, color=c, label=f"TCP {lab}")
+            ax.plot(t, tr["ref_pos"][:, k], "--", lw=1.0, color=c, alpha=0.7, label=f"reference {lab}")
             ax.set_ylabel(f"{name} (m, world)")
         err = np.linalg.norm(tr["tcp_pos"] - tr["ref_pos"], axis=1) * 1e3
-        axes[2].plot(t, err, lw=1.2, label=lab)
+        axes[2].plot(t, err, lw=1.2, color=c, label=lab)
     axes[0].set_title("Position tracking")
     axes[2].set(xlabel="time (s)", ylabel="|p_tcp - p_ref| (mm)")
     for ax in axes:
@@ -100,16 +100,16 @@ def position_figure(runs: Sequence[tuple[Path, Trace]]) -> plt.Figure:
 def weights_figure(runs: Sequence[tuple[Path, Trace]]) -> plt.Figure:
     """Selection weight on the force axis (and HFPC's s_bin), Q_k (mm) and Q_b (mm/s) per run."""
     fig, axes = plt.subplots(3, 1, figsize=FIGSIZE_TALL, sharex=True)
-    for run_dir, tr in runs:
-        t, lab = _time(tr), _label(run_dir, tr)
+    for i, (run_dir, tr) in enumerate(runs):
+        t, lab, c = _time(tr), _label(run_dir, tr), f"C{i}"
         if _finite(tr["s_w"][:, FORCE_AXIS]):
-            axes[0].plot(t, tr["s_w"][:, FORCE_AXIS], lw=1.2, label=f"s_w z {lab}")
+            axes[0].plot(t, tr["s_w"][:, FORCE_AXIS], lw=1.2, color=c, label=f"s_w z {lab}")
         if controller_name(tr) == "hfpc" and _finite(tr["s_bin"]):
-            axes[0].plot(t, tr["s_bin"], "--", lw=1.0, label=f"s_bin {lab}")
+            axes[0].plot(t, tr["s_bin"], ":", lw=1.5, color=c, label=f"s_bin {lab}")
         if _finite(tr["q_k"]):
-            axes[1].plot(t, tr["q_k"] * 1e3, lw=1.2, label=lab)
+            axes[1].plot(t, tr["q_k"] * 1e3, lw=1.2, color=c, label=lab)
         if _finite(tr["q_b"]):
-            axes[2].plot(t, tr["q_b"] * 1e3, lw=1.2, label=lab)
+            axes[2].plot(t, tr["q_b"] * 1e3, lw=1.2, color=c, label=lab)
     axes[0].set(title="Weights and adaptive terms", ylabel="selection, force axis (1 = position)",
                 ylim=(-0.05, 1.05))
     axes[1].set_ylabel("Q_k (mm)")

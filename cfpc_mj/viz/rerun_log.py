@@ -26,9 +26,10 @@ Entity paths (stable; each per-tick entity holds one row per control tick):
   position/error        Scalars (3)  m      tcp - ref, world
   contact/state         Scalars (1)  1      contact detector (1 = contact)
   world                 ViewCoordinates (static) right-handed, z up
-  world/arm/<body>/<geom>, world/tool/<body>/<geom>   link/tool geometry (static shape in the geom
-                        frame) + Transform3D per tick from the traced joint angles q (needs the MjModel)
-  world/surface/<geom>, world/floor   static workpiece and floor (see `scene3d`)
+  world/arm/<body>, world/tool/<body>   Transform3D per tick: pose of each moving UR5e link / tool body
+                        in the world, from the traced joint angles q (needs the MjModel)
+  world/arm/<body>/<geom>, world/tool/<body>/<geom>   static link/tool geometry in the body frame
+  world/surface/<geom>, world/floor   static workpiece and floor (see `scene3d` for the naming)
   world/tcp             Points3D per tick  measured TCP, world
   world/ref             Points3D per tick  position reference, world
   world/contact         Points3D per tick  contact point (the TCP, lowest point of the disc) while in
@@ -69,6 +70,8 @@ TICK = "tick"
 SIM_TIME = "sim_time"
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 DEFAULT_RRD = Path("cfpc_run.rrd")
+LIVE_BATCH = 100  # ticks per send while a viewer watches (0.1-0.2 s at 0.5-1 kHz)
+FILE_BATCH = 1000  # ticks per send into an .rrd file
 FORCE_ARROW_SCALE = 0.005  # m per N: a 20 N contact force draws a 10 cm arrow
 WRENCH_NAMES = ["Fx (N)", "Fy (N)", "Fz (N)", "Mx (N m)", "My (N m)", "Mz (N m)"]
 AXIS_NAMES = ["x", "y", "z", "rx", "ry", "rz"]
@@ -238,13 +241,19 @@ class RerunRecorder:
     mode/path: see `open_recording` (`path` is the .rrd to write for 'save' and the fallback otherwise).
     meta: scenario/controller/estimator parameters (JSON-serialisable), stored in the recording.
     mj_model: the scene's MjModel for the 3D arm; None logs the 3D points/arrow without the arm.
+    min_batch: rows buffered before a send (default LIVE_BATCH when streaming, FILE_BATCH when saving);
+    the runner may call `on_ticks` as often as it likes, rows must only arrive in order.
     `mode_used` and `rrd_path` tell what actually happened (e.g. spawn fell back to save).
     """
 
     def __init__(self, mode: Mode, path: str | Path | None, meta: dict[str, Any] | None = None,
-                 mj_model: Any = None, *, url: str | None = None, notify: Notify = _stderr) -> None:
+                 mj_model: Any = None, *, url: str | None = None, min_batch: int | None = None,
+                 notify: Notify = _stderr) -> None:
         self.meta = dict(meta or {})
         self.rec, self.mode_used, self.rrd_path = open_recording(mode, path, url=url, notify=notify)
+        # Live viewers want low latency; files want few, large chunks.
+        self.min_batch = min_batch or (LIVE_BATCH if self.mode_used != "save" else FILE_BATCH)
+        self._pending: tuple[int, int] | None = None
         self._poser = None
         if mj_model is not None:
             from .scene3d import ArmPoser  # mujoco only when the 3D arm is wanted
@@ -281,18 +290,34 @@ class RerunRecorder:
         p = self._poser
         for e in p.entities:
             self.rec.log(e.path, geom_archetype(p.m, e.geom_id), static=True)
-            if not e.moving:
-                pos, quat = p.static_pose(e.geom_id)
-                self.rec.log(e.path, rr.Transform3D(translation=pos, quaternion=quat), static=True)
+            # geoms of moving bodies sit in their body's frame; fixed ones (base, surface) in the world
+            pos, quat = p.local_pose(e.geom_id) if e.moving else p.world_pose(e.geom_id)
+            self.rec.log(e.path, rr.Transform3D(translation=pos, quaternion=quat), static=True)
 
     def _indexes(self, trace: Trace, a: int, b: int) -> list[rr.TimeColumn]:
         return [rr.TimeColumn(TICK, sequence=np.arange(a, b)),
                 rr.TimeColumn(SIM_TIME, duration=np.nan_to_num(trace["t"][a:b]))]
 
     def on_ticks(self, trace: Trace, start: int, stop: int) -> None:
-        """Send rows [start, stop) of the trace as columns (one row per tick on every per-tick entity)."""
+        """New rows [start, stop) of the trace. They are sent as columns once `min_batch` rows are pending
+        (each send has a fixed cost of ~0.1 ms per entity, so tiny batches would dominate the run)."""
         if stop <= start:
             return
+        if self._pending is not None and self._pending[1] != start:  # not contiguous: send what we have
+            self.flush(trace)
+        a = self._pending[0] if self._pending is not None else start
+        self._pending = (a, stop)
+        if stop - a >= self.min_batch:
+            self.flush(trace)
+
+    def flush(self, trace: Trace) -> None:
+        """Send the pending rows now."""
+        if self._pending is not None:
+            a, b = self._pending
+            self._pending = None
+            self._send(trace, a, b)
+
+    def _send(self, trace: Trace, start: int, stop: int) -> None:
         rec, idx = self.rec, self._indexes(trace, start, stop)
         for ent, (fn, _) in SERIES.items():
             rec.send_columns(ent, indexes=idx, columns=rr.Scalars.columns(scalars=fn(trace, start, stop)))
@@ -309,14 +334,15 @@ class RerunRecorder:
                          columns=rr.Arrows3D.columns(vectors=force, origins=np.nan_to_num(tcp)))
         if self._poser is not None:
             pos, quat = self._poser.poses(trace["q"][start:stop])
-            for k, e in enumerate(self._poser.moving):
-                rec.send_columns(e.path, indexes=idx,
+            for k, body in enumerate(self._poser.body_paths):
+                rec.send_columns(body, indexes=idx,
                                  columns=rr.Transform3D.columns(translation=pos[k], quaternion=quat[k]))
 
     def on_end(self, trace: Trace) -> Path | None:
         """Log the whole TCP/reference paths, flush and close; returns the .rrd path when one was written."""
         if self._closed:
             return self.rrd_path
+        self.flush(trace)
         for ent, ch, color in (("world/path/tcp", "tcp_pos", [31, 119, 180]),
                                ("world/path/ref", "ref_pos", [20, 20, 20])):
             pts = trace[ch]

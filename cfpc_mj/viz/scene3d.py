@@ -1,13 +1,17 @@
 """MuJoCo model geometry as Rerun primitives, and the arm posed per control tick from joint angles.
 
 Frames: every entity here lives directly under `world/` (world frame = robot base, z up, metres).
-Each geom gets its own entity whose static shape is expressed in the geom's local frame (MuJoCo's
-convention: cylinders and capsules along local z, centred); a per-tick `Transform3D` on the same
-entity places that frame in the world (`geom_xpos`, `geom_xmat` from `mj_kinematics`).
+Each moving robot body is an entity with a per-tick `Transform3D` (body pose in the world: `xpos`,
+`xquat` from `mj_kinematics` at the traced joint angles). Each geom is a child entity with a static
+`Transform3D` (geom pose in the body frame) and a static shape in the geom's frame (MuJoCo's
+convention: cylinders and capsules along local z, centred).
 
 Entity names (stable, see `cfpc_mj.viz.rerun_log`):
-  world/arm/<body>/<geom>     UR5e links (posed every tick)
-  world/tool/<body>/<geom>    F/T sensor, spindle, disc (posed every tick)
+  world/arm/<body>            UR5e link frames, Transform3D every tick
+  world/arm/<body>/<geom>     link geometry (static, in the body frame)
+  world/tool/<body>           F/T sensor halves and tool frames, Transform3D every tick
+  world/tool/<body>/<geom>    sensor, spindle, disc geometry (static)
+  world/arm/base/<geom>       robot base (static, world pose)
   world/surface/<geom>        workpiece at its model pose (static; the mount deflection is not traced)
   world/floor                 floor plane (static)
 `<body>` is the MuJoCo body name without the attachment prefix (`ur5e/`, `grinder/`); `<geom>` is the
@@ -31,11 +35,16 @@ PLANE_THICKNESS = 0.001
 
 @dataclass(frozen=True)
 class GeomEntity:
-    """One drawable geom: its entity path, MuJoCo id and whether it moves with the joints."""
+    """One drawable geom: its entity path, MuJoCo geom id, and its parent body entity (`body_path`,
+    None for static geoms placed directly in the world)."""
 
     path: str
     geom_id: int
-    moving: bool
+    body_path: str | None
+
+    @property
+    def moving(self) -> bool:
+        return self.body_path is not None
 
 
 def _short(name: str) -> str:
@@ -43,28 +52,32 @@ def _short(name: str) -> str:
     return name.rsplit("/", 1)[-1] or "world"
 
 
+def body_path(m: mujoco.MjModel, body: int) -> str:
+    """Entity of a robot body: world/tool/<body> for the grinder's bodies, world/arm/<body> otherwise."""
+    name = m.body(body).name
+    return f"world/{'tool' if 'grinder/' in name else 'arm'}/{_short(name)}"
+
+
 def geom_entities(m: mujoco.MjModel) -> list[GeomEntity]:
-    """Entity paths of all drawable geoms of a scene (see the module docstring)."""
+    """Entity paths of all geoms of a scene (see the module docstring)."""
     out: list[GeomEntity] = []
     per_body: dict[int, int] = {}
     for g in range(m.ngeom):
         body = int(m.geom_bodyid[g])
         k = per_body.get(body, 0)
         per_body[body] = k + 1
-        body_name = m.body(body).name
         geom_name = m.geom(g).name
         # Unnamed geoms get mjcf names like 'ur5e//unnamed_geom_3': use a per-body index instead.
         leaf = geom_name.rsplit("/", 1)[-1] if geom_name and "unnamed" not in geom_name else f"geom{k}"
-        moving = _has_dof_ancestor(m, body)
         if body == 0:
             path = "world/floor" if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE else f"world/static/{leaf}"
-        elif "workpiece" in body_name:
-            path, moving = f"world/surface/{leaf}", False  # the slide deflection is not in the trace
-        elif "grinder/" in body_name:
-            path = f"world/tool/{_short(body_name)}/{leaf}"
-        else:
-            path = f"world/arm/{_short(body_name)}/{leaf}"
-        out.append(GeomEntity(path, g, moving))
+            out.append(GeomEntity(path, g, None))
+        elif "workpiece" in m.body(body).name:  # the slide deflection is not in the trace: static
+            out.append(GeomEntity(f"world/surface/{leaf}", g, None))
+        elif _has_dof_ancestor(m, body):
+            out.append(GeomEntity(f"{body_path(m, body)}/{leaf}", g, body_path(m, body)))
+        else:  # robot base: fixed to the world
+            out.append(GeomEntity(f"{body_path(m, body)}/{leaf}", g, None))
     return out
 
 
@@ -121,35 +134,51 @@ def arm_qpos_adr(m: mujoco.MjModel) -> np.ndarray:
 
 
 class ArmPoser:
-    """Computes world poses of the moving geoms for a batch of joint-angle rows (rad)."""
+    """World poses of the robot's moving bodies for a batch of joint-angle rows (rad).
+
+    Bodies are posed, not geoms: a body's geoms are static children with their local pose, so a tick
+    costs one Transform3D per body (8 on the UR5e + grinder) instead of one per geom.
+    """
 
     def __init__(self, m: mujoco.MjModel) -> None:
         self.m = m
         self.d = mujoco.MjData(m)
         self.adr = arm_qpos_adr(m)
         self.entities = [e for e in geom_entities(m) if geom_archetype(m, e.geom_id) is not None]
-        self.moving = [e for e in self.entities if e.moving]
-        self._ids = np.array([e.geom_id for e in self.moving], dtype=int)
+        bodies = sorted({int(m.geom_bodyid[e.geom_id]) for e in self.entities if e.moving})
+        self.body_ids = np.array(bodies, dtype=int)
+        self.body_paths = [body_path(m, b) for b in bodies]
 
-    def static_pose(self, g: int) -> tuple[np.ndarray, np.ndarray]:
+    def world_pose(self, g: int) -> tuple[np.ndarray, np.ndarray]:
         """World translation (m) and quaternion (x, y, z, w) of geom g at the model's qpos0."""
         self.d.qpos[:] = self.m.qpos0
         mujoco.mj_kinematics(self.m, self.d)
         quat = Rotation.from_matrix(self.d.geom_xmat[g].reshape(3, 3)).as_quat()
         return self.d.geom_xpos[g].copy(), quat
 
+    def local_pose(self, g: int) -> tuple[np.ndarray, np.ndarray]:
+        """Translation (m) and quaternion (x, y, z, w) of geom g in its body frame."""
+        return self.m.geom_pos[g].copy(), self.m.geom_quat[g][[1, 2, 3, 0]].copy()
+
     def poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For q (n,6) rad: translations (k,n,3) m and quaternions (k,n,4) xyzw of the k moving geoms."""
+        """For q (n,6) rad: translations (k,n,3) m and quaternions (k,n,4) xyzw of the k moving bodies."""
         n = len(q)
-        pos = np.empty((n, len(self._ids), 3))
-        mat = np.empty((n, len(self._ids), 9))
-        self.d.qpos[:] = self.m.qpos0
+        m, d = self.m, self.d
+        xpos = np.empty((n, m.nbody, 3))
+        xquat = np.empty((n, m.nbody, 4))
+        d.qpos[:] = m.qpos0
+        ok = np.all(np.isfinite(q), axis=1)
+        # Hot loop (~2 us/tick): a slice instead of fancy indexing when the joints are contiguous, and
+        # whole-array copies; the bodies are picked out afterwards, vectorised.
+        adr = self.adr
+        qsl = slice(int(adr[0]), int(adr[0]) + 6) if np.array_equal(adr, np.arange(adr[0], adr[0] + 6)) else adr
+        qpos, kin = d.qpos, mujoco.mj_kinematics
         for i in range(n):
-            # Kinematics only (no dynamics): ~1 us per tick; NaN rows (unfilled) keep the last pose.
-            if np.all(np.isfinite(q[i])):
-                self.d.qpos[self.adr] = q[i]
-                mujoco.mj_kinematics(self.m, self.d)
-            pos[i] = self.d.geom_xpos[self._ids]
-            mat[i] = self.d.geom_xmat[self._ids]
-        quat = Rotation.from_matrix(mat.reshape(-1, 3, 3)).as_quat().reshape(n, len(self._ids), 4)
-        return pos.transpose(1, 0, 2), quat.transpose(1, 0, 2)
+            if ok[i]:  # unfilled (NaN) rows keep the previous pose
+                qpos[qsl] = q[i]
+                kin(m, d)  # kinematics only, no dynamics
+            xpos[i] = d.xpos
+            xquat[i] = d.xquat
+        pos = xpos[:, self.body_ids].transpose(1, 0, 2)
+        quat = xquat[:, self.body_ids][:, :, [1, 2, 3, 0]].transpose(1, 0, 2)  # MuJoCo wxyz -> Rerun xyzw
+        return pos, quat

@@ -1,0 +1,438 @@
+"""A real UR (CB3 or e-Series) behind the Backend interface, through ur_rtde 1.6.5.
+
+Reading: `actual_q`, `actual_qd`, `timestamp` and the wrench from RTDEReceiveInterface; commands:
+`servoJ` at the control rate, paced by `initPeriod`/`waitPeriod` of RTDEControlInterface.
+Units and frames: rad, rad/s, s (robot clock since reset), N and N m. World = robot base frame.
+`Reading.wrench` keeps the raw-sensor convention of base.py (sensor frame, bias and tool weight in it):
+- wrench_source "ft_raw": e-Series `ft_raw_wrench`, as is.
+- wrench_source "tcp_force": `actual_TCP_force` (base frame, zeroed and payload-compensated by the
+  robot) rotated into the sensor frame with the tool weight added back, so the same estimator applies.
+
+Never hang: ur_rtde's constructors block without a timeout while holding the GIL, so no Python thread
+can abandon them. Before ur_rtde sees the host, `probe()` talks to the three ports itself with socket
+timeouts (connect, RTDE version handshake, dashboard welcome line, script port) within
+`connect_timeout`; a wrong host, a closed port or a silent listener fails there with a clear message.
+A peer that passes the probe and then stalls inside ur_rtde's setup is caught by `faulthandler`'s C
+watchdog (`hard_deadline`), which dumps the stack and exits the process; it needs no GIL.
+
+Safety, checked on every tick: the contact force limit (stop and retract along the tool axis), the
+TCP workspace box and the joint speed of each command (stop), a watchdog on stale robot data and on
+missed ticks (stop), link loss (stop). Every exit path, Ctrl-C included, goes through `close()`, which
+sends servoStop and stopScript when the link is up. Dry run: only the receive interface is opened; the
+robot cannot move.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import faulthandler
+import socket
+import struct
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from ..estimator import GravityCompensator, ToolParams
+from ..kinematics import Kinematics
+from ..rtde import protocol as P
+from .base import BackendError, Reading
+
+RTDE_PORT = 30004
+DASHBOARD_PORT = 29999
+SCRIPT_PORT = 30003
+
+#: What the backend asks the receive interface for (smaller than ur_rtde's 58-name default).
+RECEIVE_VARIABLES = ("timestamp", "actual_q", "actual_qd", "actual_TCP_force", "runtime_state",
+                     "safety_status_bits")
+
+
+@dataclass(frozen=True)
+class RTDESafety:
+    """force_limit: |F| of the gravity-compensated contact force that stops the run (N).
+    workspace_lo/hi: box the commanded TCP must stay in (m, base frame).
+    max_joint_speed: largest commanded joint speed (rad/s, each joint).
+    watchdog_periods: stale robot data, or a tick this many control periods late, stops the run.
+    retract_distance (m) / retract_time (s): after a force stop, back off along -tool z.
+    move_speed: joint speed of the move to the start pose in `reset` (rad/s).
+    stop_deceleration: servoStop deceleration (rad/s^2)."""
+
+    force_limit: float = 120.0
+    workspace_lo: tuple[float, float, float] = (-0.9, -0.9, 0.0)
+    workspace_hi: tuple[float, float, float] = (0.9, 0.9, 1.0)
+    max_joint_speed: float = 1.0
+    watchdog_periods: float = 5.0
+    retract_distance: float = 0.01
+    retract_time: float = 0.5
+    move_speed: float = 0.25
+    stop_deceleration: float = 10.0
+
+
+@dataclass(frozen=True)
+class RTDEParams:
+    """host: robot address. control_rate: servoJ rate (Hz; 125 for CB3, 500 for e-Series).
+    wrench_source: "ft_raw" | "tcp_force" | "auto" (ft_raw on e-Series 5.9+, else tcp_force).
+    tcp_force_sign: +1 if actual_TCP_force has the raw sensor's sign (as the emulator reports it),
+    -1 if the robot reports the force on the environment (check on your robot, see README).
+    servo_lookahead (s, 0.03-0.2) and servo_gain (100-2000): servoJ smoothing.
+    connect_timeout: deadline of the port probe (s). hard_deadline: faulthandler exit if ur_rtde's
+    constructors take longer (s; None disables). dry_run: stream state, never command motion.
+    zero_ft_sensor: call zeroFtSensor at the start pose (zeroes actual_TCP_force on the robot)."""
+
+    host: str
+    control_rate: float = 500.0
+    wrench_source: Literal["ft_raw", "tcp_force", "auto"] = "auto"
+    tcp_force_sign: float = 1.0
+    servo_lookahead: float = 0.1
+    servo_gain: float = 300.0
+    connect_timeout: float = 2.0
+    hard_deadline: float | None = 15.0
+    dry_run: bool = False
+    zero_ft_sensor: bool = True
+    control_flags: int | None = None
+    safety: RTDESafety = field(default_factory=RTDESafety)
+
+
+# --------------------------------------------------------------------------------------------------
+# Port probe
+# --------------------------------------------------------------------------------------------------
+def _remaining(deadline: float) -> float:
+    left = deadline - time.monotonic()
+    if left <= 0:
+        raise TimeoutError
+    return left
+
+
+def _connect(host: str, port: int, deadline: float) -> socket.socket:
+    what = f"{host}:{port}"
+    try:
+        return socket.create_connection((host, port), timeout=_remaining(deadline))
+    except ConnectionRefusedError:
+        raise BackendError(f"nothing is listening on {what} (robot off, wrong address, or the "
+                           "controller's RTDE/dashboard interface disabled)") from None
+    except (TimeoutError, socket.timeout):
+        raise BackendError(f"no answer from {what}: connecting timed out (wrong host, cable or firewall)") from None
+    except OSError as exc:
+        raise BackendError(f"cannot reach {what}: {exc.strerror or exc}") from None
+
+
+def _recv_exact(sock: socket.socket, n: int, deadline: float) -> bytes:
+    buf = b""
+    while len(buf) < n:
+        sock.settimeout(_remaining(deadline))
+        chunk = sock.recv(n - len(buf))
+        if not chunk:
+            raise ConnectionError("closed by peer")
+        buf += chunk
+    return buf
+
+
+def _silent(host: str, port: int, what: str) -> BackendError:
+    return BackendError(f"{host}:{port} accepts connections but does not answer {what} in time "
+                        "(not a UR controller, or the controller is hung)")
+
+
+def probe(host: str, timeout: float = 2.0) -> tuple[int, int, int, int]:
+    """Check within `timeout` s that host speaks RTDE (30004), the dashboard (29999) and accepts the
+    script port (30003), the three ports RTDEControlInterface opens. Returns the controller version
+    (major, minor, bugfix, build). Raises BackendError with the reason."""
+    deadline = time.monotonic() + timeout
+    try:
+        with _connect(host, RTDE_PORT, deadline) as s:
+            try:
+                s.sendall(P.pack(P.REQUEST_PROTOCOL_VERSION, struct.pack(">H", 2)))
+                size, ptype = P.HEADER.unpack(_recv_exact(s, 3, deadline))
+                _recv_exact(s, size - 3, deadline)
+                if ptype != P.REQUEST_PROTOCOL_VERSION:
+                    raise BackendError(f"{host}:{RTDE_PORT} answered the RTDE version request with package "
+                                       f"type {ptype}; not a UR controller?")
+                s.sendall(P.pack(P.GET_URCONTROL_VERSION))
+                size, ptype = P.HEADER.unpack(_recv_exact(s, 3, deadline))
+                version = struct.unpack(">IIII", _recv_exact(s, size - 3, deadline)[:16])
+            except (TimeoutError, socket.timeout):
+                raise _silent(host, RTDE_PORT, "the RTDE protocol handshake") from None
+            except (ConnectionError, struct.error) as exc:
+                raise BackendError(f"{host}:{RTDE_PORT} broke off the RTDE handshake ({exc})") from None
+        with _connect(host, DASHBOARD_PORT, deadline) as s:
+            try:
+                s.settimeout(_remaining(deadline))
+                if not s.recv(256):
+                    raise BackendError(f"{host}:{DASHBOARD_PORT} closed without a dashboard welcome line")
+            except (TimeoutError, socket.timeout):
+                raise _silent(host, DASHBOARD_PORT, "with the dashboard welcome line") from None
+        with _connect(host, SCRIPT_PORT, deadline):
+            pass
+    except TimeoutError:
+        raise BackendError(f"probing {host} took longer than {timeout:.1f} s") from None
+    return version  # type: ignore[return-value]
+
+
+# --------------------------------------------------------------------------------------------------
+# The backend
+# --------------------------------------------------------------------------------------------------
+class RTDEBackend:
+    """Backend on a UR robot via ur_rtde (see module docstring for frames, safety and timeouts)."""
+
+    def __init__(self, params: RTDEParams, kinematics: Kinematics | None = None,
+                 tool: ToolParams = ToolParams()) -> None:
+        self.params = params
+        self.safety = params.safety
+        self.control_dt = 1.0 / params.control_rate
+        self.kin = kinematics or Kinematics()
+        self._comp = GravityCompensator(tool)
+        self.rtde_r = None
+        self.rtde_c = None
+        self.status = "connecting"
+        self.events: list[str] = []  #: what the safety layer did, for the trace's meta
+        self._closed = False
+        self._q_last_cmd: np.ndarray | None = None
+        self._t0 = 0.0
+        self._last_ts = float("nan")
+        self._last_fresh = time.monotonic()
+        self._last_step = time.monotonic()
+        self._period_start = None
+        self.version = probe(params.host, params.connect_timeout)
+        src = params.wrench_source
+        if src == "auto":
+            src = "ft_raw" if (self.version[0], self.version[1]) >= (5, 9) else "tcp_force"
+        self.wrench_source = src
+        self._connect()
+        atexit.register(self.close)
+
+    # --- connection --------------------------------------------------------------------------------
+    def _connect(self) -> None:
+        import rtde_control
+        import rtde_receive
+
+        p = self.params
+        variables = list(RECEIVE_VARIABLES) + (["ft_raw_wrench"] if self.wrench_source == "ft_raw" else [])
+        if p.hard_deadline is not None:
+            sys.stderr.flush()
+            faulthandler.dump_traceback_later(p.hard_deadline, exit=True)
+        try:
+            self.rtde_r = rtde_receive.RTDEReceiveInterface(p.host, p.control_rate, variables)
+            if not self.rtde_r.isConnected():
+                raise BackendError(f"{p.host}: RTDE session started but no data arrived (ur_rtde gave up "
+                                   "after 2.5 s)")
+            if not p.dry_run:
+                flags = p.control_flags
+                if flags is None:
+                    flags = rtde_control.RTDEControlInterface.Flags.FLAG_UPLOAD_SCRIPT
+                self.rtde_c = rtde_control.RTDEControlInterface(p.host, p.control_rate, flags)
+                if not self.rtde_c.isProgramRunning():
+                    raise BackendError(f"{p.host}: the ur_rtde control script is not running")
+        except RuntimeError as exc:
+            self._disconnect()
+            raise BackendError(f"ur_rtde could not connect to {p.host}: {exc}") from None
+        except BackendError:
+            self._disconnect()
+            raise
+        finally:
+            if p.hard_deadline is not None:
+                faulthandler.cancel_dump_traceback_later()
+        self.status = "connected"
+
+    def _link_up(self) -> bool:
+        r_ok = self.rtde_r is not None and self.rtde_r.isConnected()
+        c_ok = self.rtde_c is None or self.rtde_c.isConnected()
+        return bool(r_ok and c_ok)
+
+    # --- Backend interface ----------------------------------------------------------------------
+    def reset(self, q0: np.ndarray) -> Reading:
+        """Move to q0 (rad) at `move_speed` (not in dry run), settle, zero the sensor; t = 0 here."""
+        q0 = np.asarray(q0, dtype=float)
+        self._last_fresh = time.monotonic()
+        q = self._q()
+        if self.rtde_c is not None:
+            self._check_command(q0, q_from=q, dt=None)
+            dist = float(np.max(np.abs(q0 - q)))
+            self._servo_path(q, q0, max(dist / self.safety.move_speed, 0.2))
+            self._servo_path(q0, q0, 0.3)  # settle
+            if self.params.zero_ft_sensor and not self._call(self.rtde_c.zeroFtSensor):
+                self._fail("zeroFtSensor was refused by the robot")
+        elif float(np.max(np.abs(q0 - q))) > 1e-2:
+            self.events.append(f"dry run: the arm is {np.max(np.abs(q0 - q)):.3f} rad from the start pose, not moved")
+        self._t0 = self._timestamp()
+        reading = self._read(check_force=False)
+        self._comp.zero(reading.wrench, self.kin.sensor_rotation(reading.q))
+        self._q_last_cmd = reading.q.copy()
+        self._last_step = time.monotonic()
+        self._period_start = self.rtde_c.initPeriod() if self.rtde_c is not None else None
+        self.status = "running"
+        return reading
+
+    def read(self) -> Reading:
+        return self._read(check_force=True)
+
+    def command(self, q_target: np.ndarray) -> None:
+        q = np.asarray(q_target, dtype=float)
+        self._check_command(q, q_from=self._q_last_cmd, dt=self.control_dt)
+        self._q_last_cmd = q.copy()
+        if self.rtde_c is not None:
+            self._servo(q)
+
+    def step(self) -> None:
+        """Wait for the end of the control period (robot's steady clock), then start the next one."""
+        if self.rtde_c is not None and self._period_start is not None:
+            self.rtde_c.waitPeriod(self._period_start)
+            self._period_start = self.rtde_c.initPeriod()
+        else:
+            left = self.control_dt - (time.monotonic() - self._last_step)
+            if left > 0:
+                time.sleep(left)
+        now = time.monotonic()
+        late = now - self._last_step
+        self._last_step = now
+        if late > self.safety.watchdog_periods * self.control_dt:
+            self._fail(f"watchdog: a control tick took {late * 1e3:.1f} ms "
+                       f"(limit {self.safety.watchdog_periods:g} periods of {self.control_dt * 1e3:.1f} ms)")
+
+    def close(self) -> None:
+        """servoStop and stopScript if the link is up, then disconnect. Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        with contextlib.suppress(Exception):
+            atexit.unregister(self.close)
+        self._stop_motion()
+        if self.rtde_c is not None and self._link_up():
+            with contextlib.suppress(Exception):
+                self.rtde_c.stopScript()
+                self.events.append("stopScript")
+        self._disconnect()
+        if self.status in ("running", "connected"):
+            self.status = "closed"
+
+    def __enter__(self) -> RTDEBackend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- internals ---------------------------------------------------------------------------------
+    def _disconnect(self) -> None:
+        for iface in (self.rtde_c, self.rtde_r):
+            if iface is not None:
+                with contextlib.suppress(Exception):
+                    iface.disconnect()
+
+    def _stop_motion(self) -> None:
+        if self.rtde_c is not None and self._link_up():
+            with contextlib.suppress(Exception):
+                self.rtde_c.servoStop(self.safety.stop_deceleration)
+                self.events.append("servoStop")
+
+    def _fail(self, reason: str) -> None:
+        """Stop the arm, remember why, raise BackendError (the runner keeps the trace)."""
+        self.status = f"stopped: {reason}"
+        self.events.append(reason)
+        self._stop_motion()
+        raise BackendError(reason)
+
+    def _check_link(self) -> None:
+        if not self._link_up():
+            self._fail(f"RTDE link to {self.params.host} lost")
+
+    def _timestamp(self) -> float:
+        return float(self.rtde_r.getTimestamp())
+
+    def _q(self) -> np.ndarray:
+        return np.asarray(self.rtde_r.getActualQ(), dtype=float)
+
+    def _read(self, check_force: bool) -> Reading:
+        self._check_link()
+        ts = self._timestamp()
+        now = time.monotonic()
+        if ts != self._last_ts:
+            self._last_ts, self._last_fresh = ts, now
+        elif now - self._last_fresh > self.safety.watchdog_periods * self.control_dt:
+            self._fail(f"watchdog: no new robot state for {(now - self._last_fresh) * 1e3:.0f} ms")
+        q = self._q()
+        qd = np.asarray(self.rtde_r.getActualQd(), dtype=float)
+        R_ws = self.kin.sensor_rotation(q)
+        wrench = self._wrench(R_ws)
+        reading = Reading(t=ts - self._t0, q=q, qd=qd, wrench=wrench)
+        if check_force:
+            f = float(np.linalg.norm(self._comp.compensate(wrench, R_ws)[:3]))
+            if f > self.safety.force_limit:
+                self._stop_and_retract(q, f)
+        return reading
+
+    def _wrench(self, R_ws: np.ndarray) -> np.ndarray:
+        if self.wrench_source == "ft_raw":
+            return np.asarray(self.rtde_r.getFtRawWrench(), dtype=float)
+        w = self.params.tcp_force_sign * np.asarray(self.rtde_r.getActualTCPForce(), dtype=float)
+        # back into the sensor frame, with the tool weight the robot compensated added back
+        return np.concatenate([R_ws.T @ w[:3], R_ws.T @ w[3:]]) - self._comp.gravity_wrench(R_ws)
+
+    def _check_command(self, q: np.ndarray, q_from: np.ndarray | None, dt: float | None) -> None:
+        s = self.safety
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            self._fail(f"invalid joint command {q!r}")
+        if dt is not None and q_from is not None:
+            speed = float(np.max(np.abs(q - q_from))) / dt
+            if speed > s.max_joint_speed:
+                self._fail(f"joint speed limit: command needs {speed:.2f} rad/s (limit {s.max_joint_speed:g})")
+        p, _ = self.kin.tcp_pose(q)
+        lo, hi = np.asarray(s.workspace_lo), np.asarray(s.workspace_hi)
+        if np.any(p < lo) or np.any(p > hi):
+            self._fail(f"workspace: commanded TCP {np.round(p, 3).tolist()} m is outside the box "
+                       f"{list(s.workspace_lo)} .. {list(s.workspace_hi)}")
+
+    def _call(self, fn, *args: object):
+        """A control-interface call; ur_rtde raises RuntimeError when the socket breaks."""
+        try:
+            return fn(*args)
+        except RuntimeError as exc:
+            self._fail(f"RTDE link to {self.params.host} lost ({exc})")
+
+    def _servo(self, q: np.ndarray) -> None:
+        p = self.params
+        if not self._call(self.rtde_c.servoJ, q.tolist(), 0.0, 0.0, self.control_dt, p.servo_lookahead,
+                          p.servo_gain):
+            self._check_link()
+            self._fail("servoJ refused: the control script is not running")
+
+    def _servo_path(self, q_a: np.ndarray, q_b: np.ndarray, duration: float) -> None:
+        """Stream servoJ along a smooth (cosine) joint-space line from q_a to q_b over duration s."""
+        n = max(int(round(duration / self.control_dt)), 1)
+        for i in range(1, n + 1):
+            t0 = self.rtde_c.initPeriod()
+            a = 0.5 - 0.5 * np.cos(np.pi * i / n)
+            self._check_link()
+            self._servo(q_a + a * (q_b - q_a))
+            self.rtde_c.waitPeriod(t0)
+
+    def _stop_and_retract(self, q: np.ndarray, f: float) -> None:
+        reason = f"force limit: |F| = {f:.1f} N over {self.safety.force_limit:g} N; stopped and retracted"
+        self.status = f"stopped: {reason}"
+        self.events.append(reason)
+        if self.rtde_c is not None and self._link_up():
+            try:
+                _, R = self.kin.tcp_pose(q)
+                dx = np.concatenate([-self.safety.retract_distance * R[:, 2], np.zeros(3)])
+                J = self.kin.jacobian(q)
+                q_up = q + np.linalg.lstsq(J, dx, rcond=None)[0]
+                self._servo_path(q, q_up, self.safety.retract_time)
+                self.events.append(f"retracted {self.safety.retract_distance * 1e3:.0f} mm along -tool z")
+            except BackendError:
+                pass
+        self._stop_motion()
+        raise BackendError(reason)
+
+
+def from_scenario(scn, host: str, *, dry_run: bool = False, wrench_source: str = "auto",
+                  kinematics: Kinematics | None = None) -> RTDEBackend:
+    """An RTDEBackend with the scenario's control rate and force limit (other limits: safe defaults,
+    or `safety.workspace_lo/hi`, `safety.max_joint_speed`, `safety.watchdog_periods` if the scenario
+    defines them)."""
+    sc = scn.safety
+    kw = {k: getattr(sc, k) for k in ("workspace_lo", "workspace_hi", "max_joint_speed", "watchdog_periods",
+                                      "retract_distance") if hasattr(sc, k)}
+    safety = RTDESafety(force_limit=sc.force_limit, **kw)
+    params = RTDEParams(host=host, control_rate=scn.timing.control_rate, wrench_source=wrench_source,
+                        dry_run=dry_run, safety=safety)
+    return RTDEBackend(params, kinematics=kinematics)

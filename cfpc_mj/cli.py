@@ -1,0 +1,138 @@
+"""The `cfpc-bench` command line (typer + rich)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from .controller import PRESETS, compose
+from .metrics import Metrics, compute_metrics
+from .scenario import PROFILE_NAMES, ScenarioError, builtin_names, load_scenario
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Benchmark CFPC vs HFPC force control on a simulated UR5e grinding cell.")
+console = Console()
+err_console = Console(stderr=True)
+
+EXIT_USER_ERROR = 2
+EXIT_UNSTABLE = 3
+
+
+def _fail(msg: str, code: int = EXIT_USER_ERROR) -> None:
+    err_console.print(f"[bold red]error:[/] {msg}")
+    raise typer.Exit(code)
+
+
+def metrics_table(m: Metrics, title: str) -> Table:
+    table = Table(title=title)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    units = {"overshoot_n": "N", "overshoot_pct": "%", "overshoot_measured_n": "N",
+             "overshoot_measured_pct": "%", "peak_force_n": "N", "settling_time": "s",
+             "steady_state_error": "N", "rmse": "N", "max_abs_error": "N", "oscillation_pp": "N",
+             "tangential_rmse": "mm", "rmse_traverse": "N", "max_abs_error_traverse": "N",
+             "f_desired_at_contact": "N", "t_first_contact": "s", "contact_losses": ""}
+    for key, val in m.__dict__.items():
+        if key in ("status", "force_source"):
+            continue
+        if key == "tangential_rmse" and isinstance(val, float):
+            val = val * 1000
+        txt = "n/a" if val is None or (isinstance(val, float) and math.isnan(val)) else (
+            f"{val:.3f}" if isinstance(val, float) else str(val))
+        table.add_row(key, txt, units.get(key, ""))
+    return table
+
+
+@app.command("list")
+def list_scenarios() -> None:
+    """Show the built-in scenarios."""
+    table = Table(title="built-in scenarios")
+    for col in ("name", "surface", "k_e (N/m)", "offset (mm)", "rate (Hz)", "description"):
+        table.add_column(col)
+    for name in builtin_names():
+        s = load_scenario(name)
+        table.add_row(name, s.surface.kind, f"{s.surface.k_e:.0f}", f"{s.surface.offset * 1000:+.1f}",
+                      f"{s.timing.control_rate:.0f}", s.description)
+    console.print(table)
+
+
+@app.command()
+def run(
+    scenario: str = typer.Argument(..., help="built-in scenario name or path to a YAML file"),
+    controller: str = typer.Option("cfpc", "--controller", "-c", help=f"preset: {', '.join(PRESETS)}"),
+    profile: str | None = typer.Option(None, help=f"desired-force profile: {', '.join(PROFILE_NAMES)}"),
+    seed: int | None = typer.Option(None, help="sensor-noise seed (default: the scenario's)"),
+    out: Path = typer.Option(Path("runs/latest"), help="output folder for metrics.json and the trace"),
+    selection: str | None = typer.Option(None, help="ablation: override selection (binary|weighted)"),
+    force_law: str | None = typer.Option(None, help="ablation: override force law (impedance|adaptive)"),
+    rate: float | None = typer.Option(None, help="control rate (Hz), e.g. 125 like the paper's UR5"),
+) -> None:
+    """Run one scenario with one controller; print metrics; write metrics.json and the trace."""
+    from .runner import default_controller
+    from .runner import run as run_loop
+
+    try:
+        scn = load_scenario(scenario)
+    except ScenarioError as exc:
+        _fail(str(exc))
+    if controller not in PRESETS:
+        _fail(f"unknown controller {controller!r}; allowed: {', '.join(PRESETS)}")
+    if profile is not None and profile not in scn.profiles:
+        _fail(f"unknown profile {profile!r}; scenario {scn.name!r} has: {', '.join(scn.profiles)}")
+    if selection not in (None, "binary", "weighted"):
+        _fail(f"unknown selection {selection!r}; allowed: binary, weighted")
+    if force_law not in (None, "impedance", "adaptive"):
+        _fail(f"unknown force law {force_law!r}; allowed: impedance, adaptive")
+    changes: dict = {}
+    if seed is not None:
+        changes["seed"] = seed
+    if rate is not None:
+        changes["timing"] = {**scn.timing.model_dump(), "control_rate": rate}
+    if changes:
+        try:
+            scn = type(scn).model_validate({**scn.model_dump(), **changes})
+        except Exception as exc:  # pydantic's message names the field
+            _fail(f"invalid option: {exc}")
+    ctrl = compose(default_controller(scn, controller), selection=selection, force_law=force_law)
+
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=err_console, transient=True) as bar:
+        task = bar.add_task(f"{scn.name} / {ctrl.name} / {profile or scn.default_profile}", total=1.0)
+        result = run_loop(scn, ctrl, profile, progress=lambda x: bar.update(task, completed=x))
+    out.mkdir(parents=True, exist_ok=True)
+    result.trace.save(out)
+    metrics = compute_metrics(result.trace, result.status)
+    metrics.save(out)
+    console.print(metrics_table(metrics, f"{scn.name} / {ctrl.name} / {result.trace.meta['profile']}"
+                                         f"  (force: {metrics.force_source} contact force, 20 ms average)"))
+    console.print(f"wrote {out / 'metrics.json'} and {out / 'trace.npz'}  "
+                  f"({result.wall_time:.1f} s wall, {result.trace.n} ticks)")
+    if result.status != "ok":
+        err_console.print(f"[bold red]run stopped ({result.status}):[/] {result.reason}; "
+                          f"the trace so far is saved in {out}")
+        raise typer.Exit(EXIT_UNSTABLE)
+
+
+@app.command()
+def show(run_dir: Path = typer.Argument(..., help="folder written by `run`")) -> None:
+    """Print the metrics of a saved run."""
+    path = run_dir / "metrics.json"
+    if not path.is_file():
+        _fail(f"no metrics.json in {run_dir}")
+    m = Metrics(**json.loads(path.read_text()))
+    console.print(metrics_table(m, str(run_dir)))
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,284 @@
+"""The RTDE backend's real client path (ur_rtde 1.6.5 over real sockets) against the emulator process.
+
+The emulator always runs as a separate process (ur_rtde's constructors hold the GIL), on its own
+127.x.y.z address so tests never collide on the fixed ports 30004/29999/30003, with a lifetime so a
+stuck test cannot leak it. Fault times count from the emulator's first servoJ (RTDEBackend.reset
+streams servoJ for about 0.5 s before the loop starts).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rtde_control = pytest.importorskip("rtde_control")
+rtde_receive = pytest.importorskip("rtde_receive")
+
+from cfpc_mj.backends.base import BackendError  # noqa: E402
+from cfpc_mj.backends.rtde import RTDEBackend, RTDEParams, RTDESafety  # noqa: E402
+from cfpc_mj.kinematics import Kinematics  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+RECORDED = Path(__file__).parent / "data" / "ur_rtde_1_6_5_recipes.json"
+_counter = itertools.count(1)
+
+
+def fresh_host() -> str:
+    """A loopback address no other test run (or a user's emulator on 127.0.0.1) is using."""
+    pid = os.getpid()
+    return f"127.{60 + pid % 150}.{pid // 150 % 250}.{next(_counter)}"
+
+
+class EmulatorProcess:
+    """`with EmulatorProcess(host, "--drop-after", "1") as emu:`; emu.lines is its stdout so far."""
+
+    def __init__(self, host: str, *args: str, lifetime: float = 40.0, ready_timeout: float = 20.0) -> None:
+        self.host = host
+        self.args = ["--host", host, "--lifetime", str(lifetime), *args]
+        self.ready_timeout = ready_timeout
+        self.lines: list[str] = []
+        self.proc: subprocess.Popen[str] | None = None
+        self._ready = threading.Event()
+
+    def __enter__(self) -> EmulatorProcess:
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        self.proc = subprocess.Popen([sys.executable, "-m", "cfpc_mj.rtde.emulator", *self.args], cwd=ROOT,
+                                     env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        threading.Thread(target=self._pump, daemon=True).start()
+        if not self._ready.wait(self.ready_timeout) or self.find("ERROR"):
+            self.__exit__()
+            raise RuntimeError(f"emulator did not start: {self.lines}")
+        return self
+
+    def _pump(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+            if line.startswith(("READY", "ERROR")):
+                self._ready.set()
+
+    def __exit__(self, *exc: object) -> None:
+        if self.proc is None:
+            return
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout=5)
+        time.sleep(0.05)  # let the pump read the last lines
+
+    def find(self, prefix: str) -> list[str]:
+        return [ln for ln in list(self.lines) if ln.startswith(prefix)]
+
+
+@pytest.fixture(scope="module")
+def emu():
+    with EmulatorProcess(fresh_host(), "--log-recipes") as e:
+        yield e
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return Kinematics()
+
+
+def hold_loop(be: RTDEBackend, seconds: float) -> int:
+    """Command the current pose every tick for `seconds`; returns the ticks run."""
+    q = be.read().q
+    n = 0
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        be.read()
+        be.command(q)
+        be.step()
+        n += 1
+    return n
+
+
+# --- plain ur_rtde client against the emulator -------------------------------------------------------
+def test_ur_rtde_recipes_match_recorded_list(emu):
+    """ur_rtde's recipe layout is its own and changes between releases: pin 1.6.5 and check it."""
+    r = rtde_receive.RTDEReceiveInterface(emu.host)
+    c = rtde_control.RTDEControlInterface(emu.host)
+    c.stopScript()
+    c.disconnect()
+    r.disconnect()
+    got = []
+    for ln in emu.find("RECIPE"):
+        _, kind, rid, freq, names = ln.split(" ", 4)
+        got.append({"kind": kind, "id": int(rid), "frequency": None if freq == "-" else float(freq),
+                    "names": names.split(",")})
+    want = json.loads(RECORDED.read_text())["by_controller_version"]["5.15.0.11"]
+    assert got[:len(want)] == want
+    assert len(want[0]["names"]) == 58 and len(want[1]["names"]) == 13 and len(want) == 2 + 23
+
+
+def test_client_reads_servos_zeroes_and_stops(emu, kin):
+    r = rtde_receive.RTDEReceiveInterface(emu.host)
+    c = rtde_control.RTDEControlInterface(emu.host)
+    try:
+        assert r.isConnected() and c.isProgramRunning()
+        q0 = np.array(r.getActualQ())
+        p0, R0 = kin.tcp_pose(q0)
+        assert p0[2] > 0.1 and R0[2, 2] < -0.99  # start pose above the plate, tool pointing down
+        raw = np.array(r.getFtRawWrench())
+        assert 10 < np.linalg.norm(raw[:3]) < 16  # the 1.35 kg tool hangs on the sensor (plus bias)
+        assert c.zeroFtSensor()
+        assert np.linalg.norm(np.array(r.getActualTCPForce())[:3]) < 2.0  # zeroed (sensor noise only)
+        t1 = r.getTimestamp()
+        for i in range(250):  # 0.5 s of servoJ: joint 0 by +0.05 rad
+            t = c.initPeriod()
+            q = q0.copy()
+            q[0] += 0.05 * (i + 1) / 250
+            assert c.servoJ(q.tolist(), 0.0, 0.0, 0.002, 0.1, 300)
+            c.waitPeriod(t)
+        time.sleep(0.2)
+        assert abs(r.getActualQ()[0] - q0[0] - 0.05) < 0.005
+        assert r.getTimestamp() - t1 == pytest.approx(0.7, abs=0.15)  # robot clock runs in real time
+        assert c.servoStop()
+        c.stopScript()
+        assert not c.isProgramRunning()
+    finally:
+        c.disconnect()
+        r.disconnect()
+    log = [ln for ln in emu.find("LOG")] or None  # emulator prints its log only at exit
+    del log
+
+
+# --- the backend against the emulator ----------------------------------------------------------------
+def test_backend_dry_run_streams_without_moving(emu):
+    before = len(emu.find("SCRIPT"))
+    be = RTDEBackend(RTDEParams(emu.host, dry_run=True))
+    try:
+        q0 = be.reset(np.array(be.rtde_r.getActualQ())).q
+        t0 = time.monotonic()
+        n = hold_loop(be, 0.3)
+        assert time.monotonic() - t0 == pytest.approx(0.3, abs=0.1)
+        r = be.read()
+        assert n > 100 and np.allclose(r.q, q0, atol=1e-3) and r.t > 0.2
+        assert be.rtde_c is None
+    finally:
+        be.close()
+    assert len(emu.find("SCRIPT")) == before  # no control script was ever uploaded
+
+
+def test_backend_joint_speed_and_workspace_limits(emu):
+    be = RTDEBackend(RTDEParams(emu.host, safety=RTDESafety(workspace_lo=(-0.9, -0.9, 0.12))))
+    try:
+        q = be.reset(np.array(be.rtde_r.getActualQ())).q
+        jump = q.copy()
+        jump[0] += 0.05  # 0.05 rad in one 2 ms tick = 25 rad/s
+        with pytest.raises(BackendError, match="joint speed limit"):
+            be.command(jump)
+        low = q.copy()
+        low[1] += 0.002  # shoulder down a little: within the speed limit
+        be_z = be.kin.tcp_pose(low)[0][2]
+        assert be_z < be.kin.tcp_pose(q)[0][2]
+        be2_safety = RTDESafety(workspace_lo=(-0.9, -0.9, be_z + 1e-4))
+        object.__setattr__(be, "safety", be2_safety)
+        with pytest.raises(BackendError, match="workspace"):
+            be.command(low)
+        assert "servoStop" in be.events
+    finally:
+        be.close()
+    assert be.events[-1] == "stopScript"
+
+
+def test_backend_runs_the_controller_into_contact(emu):
+    """The unchanged runner and CFPC controller on the emulated robot: touch the plate, hold 10 N."""
+    from cfpc_mj import runner
+    from cfpc_mj.scenario import load_scenario
+
+    scn = load_scenario("plane")
+    scn = scn.model_copy(update={"timing": scn.timing.model_copy(update={"duration": 4.5})})
+    be = RTDEBackend(RTDEParams(emu.host, control_rate=scn.timing.control_rate))
+    res = runner.run(scn, runner.default_controller(scn, "cfpc"), backend=be)
+    assert res.status == "ok", res.reason
+    tr = res.trace
+    assert tr.n == 2250
+    assert np.all(np.isnan(tr["f_true"]))  # no ground truth over RTDE
+    assert np.nanmax(tr["contact"]) == 1.0
+    assert np.mean(tr["f_meas"][-250:]) == pytest.approx(10.0, abs=2.0)
+    assert be.events[-2:] == ["servoStop", "stopScript"]
+
+
+# --- faults ------------------------------------------------------------------------------------------
+class _TimedBackend(RTDEBackend):
+    """Records when the safety layer gave up (monotonic clock, shared with the emulator process)."""
+
+    t_fail: float | None = None
+
+    def _fail(self, reason: str) -> None:
+        if self.t_fail is None:
+            self.t_fail = time.monotonic()
+        super()._fail(reason)
+
+
+def test_link_drop_stops_within_two_periods_and_keeps_trace():
+    from cfpc_mj import runner
+    from cfpc_mj.scenario import load_scenario
+
+    scn = load_scenario("plane")
+    scn = scn.model_copy(update={"timing": scn.timing.model_copy(update={"duration": 3.0})})
+    with EmulatorProcess(fresh_host(), "--drop-after", "1.5") as emu:
+        be = _TimedBackend(RTDEParams(emu.host))
+        res = runner.run(scn, runner.default_controller(scn, "cfpc"), backend=be)
+        drop = emu.find("DROP")
+    assert res.status == "failed" and "lost" in res.reason, res.reason
+    assert 100 < res.trace.n < 1500  # the trace up to the drop is kept
+    t_drop = float(drop[0].split()[1])
+    assert be.t_fail is not None and be.t_fail - t_drop < 2 * be.control_dt, (be.t_fail - t_drop)
+
+
+def test_late_packets_fire_the_watchdog():
+    with EmulatorProcess(fresh_host(), "--late-after", "1.0", "--late-gap", "0.3") as emu:
+        be = RTDEBackend(RTDEParams(emu.host))
+        try:
+            be.reset(np.array(be.rtde_r.getActualQ()))
+            with pytest.raises(BackendError, match="watchdog"):
+                hold_loop(be, 3.0)
+            assert be.events[-1] == "servoStop"
+        finally:
+            be.close()
+
+
+def test_force_spike_stops_and_retracts(kin):
+    with EmulatorProcess(fresh_host(), "--spike-after", "1.0", "--spike-force", "300") as emu:
+        be = RTDEBackend(RTDEParams(emu.host))
+        try:
+            q0 = be.reset(np.array(be.rtde_r.getActualQ())).q
+            with pytest.raises(BackendError, match="force limit"):
+                hold_loop(be, 3.0)
+            time.sleep(0.3)
+            q1 = np.array(be.rtde_r.getActualQ())
+        finally:
+            be.close()
+    dz = kin.tcp_pose(q1)[0] - kin.tcp_pose(q0)[0]
+    assert dz[2] == pytest.approx(0.01, abs=0.003)  # backed off 10 mm along -tool z (= world up)
+    assert np.linalg.norm(dz[:2]) < 0.002
+    assert any("retracted" in e for e in be.events) and "servoStop" in be.events
+
+
+def test_nothing_listening_fails_fast_with_a_clear_error():
+    t = time.monotonic()
+    with pytest.raises(BackendError, match="nothing is listening on 127"):
+        RTDEBackend(RTDEParams(fresh_host()))
+    assert time.monotonic() - t < 2.0
+
+
+def test_silent_listener_fails_fast_with_a_clear_error():
+    with EmulatorProcess(fresh_host(), "--silent") as emu:
+        t = time.monotonic()
+        with pytest.raises(BackendError, match="accepts connections but does not answer"):
+            RTDEBackend(RTDEParams(emu.host, connect_timeout=1.5))
+        assert time.monotonic() - t < 2.0
