@@ -49,16 +49,18 @@ class Result:
         return self.t_logged / self.t_plain
 
 
-def test_scene() -> mujoco.MjModel:
+def bench_scene() -> mujoco.MjModel:
     """The plane scene of the tests (k_e 2e4 N/m, c_e 40 N s/m, friction 0.3)."""
-    return mujoco.MjModel.from_xml_string(scene_xml(SurfaceGeometry("plane", (0.0, 0.45, 0.15)), 2e4, 40, 0.3))
+    xml = scene_xml(SurfaceGeometry("plane", (0.0, 0.45, 0.15)), 2e4, 40, 0.3)
+    return mujoco.MjModel.from_xml_string(xml)
 
 
 def _site_id(m: mujoco.MjModel, name: str) -> int:
     return next(i for i in range(m.nsite) if m.site(i).name == name or m.site(i).name.endswith("/" + name))
 
 
-def standin_run(m: mujoco.MjModel, n_ticks: int, substeps: int, observer: Any = None, every: int = 10) -> Trace:
+def standin_run(m: mujoco.MjModel, n_ticks: int, substeps: int, observer: Any = None,
+                every: int = 10) -> Trace:
     """A stand-in for the runner loop: physics + trace rows + observer calls, no control law."""
     d = mujoco.MjData(m)
     adr = arm_qpos_adr(m)
@@ -115,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--check", action="store_true", help=f"exit 1 if the ratio exceeds {TARGET_RATIO}")
     args = ap.parse_args(argv)
-    m = test_scene()
+    m = bench_scene()
     with tempfile.TemporaryDirectory() as tmp:
         rrd = Path(tmp) / "bench.rrd"
         trace = synthetic_trace(args.ticks)

@@ -62,7 +62,7 @@ class KalmanParams:
 
     meas_std_force: float = 0.2
     meas_std_torque: float = 0.005
-    bandwidth_hz: float = 30.0
+    bandwidth_hz: float = 6.0
     steady_state: bool = True
 
 

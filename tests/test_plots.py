@@ -9,8 +9,15 @@ import pytest
 from PIL import Image
 
 from cfpc_mj.trace import Trace
-from cfpc_mj.viz.plots import DPI, FIGSIZE, FIGSIZE_TALL, force_figure, plot_runs, position_figure, \
-    weights_figure
+from cfpc_mj.viz.plots import (
+    DPI,
+    FIGSIZE,
+    FIGSIZE_TALL,
+    force_figure,
+    plot_runs,
+    position_figure,
+    weights_figure,
+)
 from cfpc_mj.viz.synthetic import synthetic_trace
 
 

@@ -66,8 +66,9 @@ def test_values_and_static_content_read_back(logged):
     _, contact = rrd_read.read_column(path, "world/contact", "Points3D:positions")
     assert [len(c) for c in contact] == [3 * int(c) for c in trace["contact"]]
     static = rrd_read.static_entities(path)
-    for ent in ("meta", "world", "world/floor", "world/surface/surface", "world/path/ref", "__properties/cfpc",
-                "world/arm/base/geom0", "world/arm/upper_arm_link/geom1", "world/tool/tool/disc_face"):
+    for ent in ("meta", "world", "world/floor", "world/surface/surface", "world/path/ref",
+                "__properties/cfpc", "world/arm/base/geom0", "world/arm/upper_arm_link/geom1",
+                "world/tool/tool/disc_face"):
         assert ent in static, ent
     assert "controller.name" in static["__properties/cfpc"]
     assert rr.chunk.RrdReader(path).blueprints(), "the default blueprint is stored with the recording"
@@ -136,3 +137,15 @@ def test_posed_geometry_matches_mujoco(mj_model):
         np.testing.assert_allclose(pos[k, -1] + r_body.apply(lp), d.geom_xpos[e.geom_id], atol=1e-9)
         np.testing.assert_allclose((r_body * Rotation.from_quat(lq)).as_matrix().ravel(),
                                    d.geom_xmat[e.geom_id], atol=1e-9)
+
+
+def test_stale_display_counts_as_none(monkeypatch):
+    """ssh without X forwarding leaves DISPLAY set with no server behind it: don't wait for a viewer."""
+    from cfpc_mj.viz.rerun_log import display_available
+
+    monkeypatch.setattr("sys.platform", "linux")
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setenv("DISPLAY", ":987")
+    assert not display_available()
+    monkeypatch.setenv("DISPLAY", "not-a-display")
+    assert not display_available()

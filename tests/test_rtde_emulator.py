@@ -134,6 +134,7 @@ def test_client_reads_servos_zeroes_and_stops(emu, kin):
         raw = np.array(r.getFtRawWrench())
         assert 10 < np.linalg.norm(raw[:3]) < 16  # the 1.35 kg tool hangs on the sensor (plus bias)
         assert c.zeroFtSensor()
+        time.sleep(0.02)  # the receive session's next sample carries the new zero
         assert np.linalg.norm(np.array(r.getActualTCPForce())[:3]) < 2.0  # zeroed (sensor noise only)
         t1 = r.getTimestamp()
         for i in range(250):  # 0.5 s of servoJ: joint 0 by +0.05 rad
@@ -151,8 +152,6 @@ def test_client_reads_servos_zeroes_and_stops(emu, kin):
     finally:
         c.disconnect()
         r.disconnect()
-    log = [ln for ln in emu.find("LOG")] or None  # emulator prints its log only at exit
-    del log
 
 
 # --- the backend against the emulator ----------------------------------------------------------------
@@ -173,25 +172,30 @@ def test_backend_dry_run_streams_without_moving(emu):
 
 
 def test_backend_joint_speed_and_workspace_limits(emu):
-    be = RTDEBackend(RTDEParams(emu.host, safety=RTDESafety(workspace_lo=(-0.9, -0.9, 0.12))))
+    be = RTDEBackend(RTDEParams(emu.host))
     try:
         q = be.reset(np.array(be.rtde_r.getActualQ())).q
         jump = q.copy()
         jump[0] += 0.05  # 0.05 rad in one 2 ms tick = 25 rad/s
         with pytest.raises(BackendError, match="joint speed limit"):
             be.command(jump)
-        low = q.copy()
-        low[1] += 0.002  # shoulder down a little: within the speed limit
-        be_z = be.kin.tcp_pose(low)[0][2]
-        assert be_z < be.kin.tcp_pose(q)[0][2]
-        be2_safety = RTDESafety(workspace_lo=(-0.9, -0.9, be_z + 1e-4))
-        object.__setattr__(be, "safety", be2_safety)
-        with pytest.raises(BackendError, match="workspace"):
-            be.command(low)
-        assert "servoStop" in be.events
+        assert be.events[-1] == "servoStop"
+        with pytest.raises(BackendError, match="stopped earlier"):  # the stop latches
+            be.command(q)
     finally:
         be.close()
     assert be.events[-1] == "stopScript"
+    low = q.copy()
+    low[1] += 0.001  # shoulder down a little (0.5 rad/s): within the speed limit
+    z_low = be.kin.tcp_pose(low)[0][2]
+    assert z_low < be.kin.tcp_pose(q)[0][2]
+    be = RTDEBackend(RTDEParams(emu.host, safety=RTDESafety(workspace_lo=(-0.9, -0.9, z_low + 1e-4))))
+    try:
+        be.reset(q)
+        with pytest.raises(BackendError, match="workspace"):
+            be.command(low)
+    finally:
+        be.close()
 
 
 def test_backend_runs_the_controller_into_contact(emu):

@@ -64,7 +64,7 @@ class RTDESafety:
     workspace_lo: tuple[float, float, float] = (-0.9, -0.9, 0.0)
     workspace_hi: tuple[float, float, float] = (0.9, 0.9, 1.0)
     max_joint_speed: float = 1.0
-    watchdog_periods: float = 5.0
+    watchdog_periods: float = 15.0
     retract_distance: float = 0.01
     retract_time: float = 0.5
     move_speed: float = 0.25
@@ -188,12 +188,15 @@ class RTDEBackend:
         self.status = "connecting"
         self.events: list[str] = []  #: what the safety layer did, for the trace's meta
         self._closed = False
+        self._failed: str | None = None  #: latched reason of a safety stop
         self._q_last_cmd: np.ndarray | None = None
         self._t0 = 0.0
         self._last_ts = float("nan")
         self._last_fresh = time.monotonic()
         self._last_step = time.monotonic()
         self._period_start = None
+        self.max_stale = 0.0  #: longest wait for a new robot sample seen (s), for tuning the watchdog
+        self.max_tick = 0.0  #: longest control tick seen (s)
         self.version = probe(params.host, params.connect_timeout)
         src = params.wrench_source
         if src == "auto":
@@ -253,6 +256,7 @@ class RTDEBackend:
             self._servo_path(q0, q0, 0.3)  # settle
             if self.params.zero_ft_sensor and not self._call(self.rtde_c.zeroFtSensor):
                 self._fail("zeroFtSensor was refused by the robot")
+            time.sleep(3 * self.control_dt)  # the receive session's next samples carry the new zero
         elif float(np.max(np.abs(q0 - q))) > 1e-2:
             self.events.append(f"dry run: the arm is {np.max(np.abs(q0 - q)):.3f} rad from the start pose, not moved")
         self._t0 = self._timestamp()
@@ -268,6 +272,8 @@ class RTDEBackend:
         return self._read(check_force=True)
 
     def command(self, q_target: np.ndarray) -> None:
+        if self._failed is not None:
+            raise BackendError(f"the robot was stopped earlier ({self._failed}); reconnect to continue")
         q = np.asarray(q_target, dtype=float)
         self._check_command(q, q_from=self._q_last_cmd, dt=self.control_dt)
         self._q_last_cmd = q.copy()
@@ -286,6 +292,7 @@ class RTDEBackend:
         now = time.monotonic()
         late = now - self._last_step
         self._last_step = now
+        self.max_tick = max(self.max_tick, late)
         if late > self.safety.watchdog_periods * self.control_dt:
             self._fail(f"watchdog: a control tick took {late * 1e3:.1f} ms "
                        f"(limit {self.safety.watchdog_periods:g} periods of {self.control_dt * 1e3:.1f} ms)")
@@ -328,6 +335,7 @@ class RTDEBackend:
     def _fail(self, reason: str) -> None:
         """Stop the arm, remember why, raise BackendError (the runner keeps the trace)."""
         self.status = f"stopped: {reason}"
+        self._failed = self._failed or reason
         self.events.append(reason)
         self._stop_motion()
         raise BackendError(reason)
@@ -346,10 +354,13 @@ class RTDEBackend:
         self._check_link()
         ts = self._timestamp()
         now = time.monotonic()
+        stale = now - self._last_fresh
         if ts != self._last_ts:
             self._last_ts, self._last_fresh = ts, now
-        elif now - self._last_fresh > self.safety.watchdog_periods * self.control_dt:
-            self._fail(f"watchdog: no new robot state for {(now - self._last_fresh) * 1e3:.0f} ms")
+        elif stale > self.safety.watchdog_periods * self.control_dt:
+            self._fail(f"watchdog: no new robot state for {stale * 1e3:.0f} ms")
+        else:
+            self.max_stale = max(self.max_stale, stale)
         q = self._q()
         qd = np.asarray(self.rtde_r.getActualQd(), dtype=float)
         R_ws = self.kin.sensor_rotation(q)
@@ -409,6 +420,7 @@ class RTDEBackend:
     def _stop_and_retract(self, q: np.ndarray, f: float) -> None:
         reason = f"force limit: |F| = {f:.1f} N over {self.safety.force_limit:g} N; stopped and retracted"
         self.status = f"stopped: {reason}"
+        self._failed = self._failed or reason
         self.events.append(reason)
         if self.rtde_c is not None and self._link_up():
             try:

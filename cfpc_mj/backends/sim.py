@@ -85,14 +85,21 @@ class SimBackend:
         self.data.ctrl[:] = q0
         mujoco.mj_forward(self.model, self.data)
         self._lag.clear()
+        self._sample()
+        while len(self._lag) < self._lag.maxlen:
+            self._lag.append(self._lag[0])
         return self.read()
 
-    def read(self) -> Reading:
+    def _sample(self) -> None:
+        """One F/T sample of the sensor model, into the delay line (once per control tick)."""
         d = self.data
         w = np.concatenate([d.sensordata[self._f_adr:self._f_adr + 3], d.sensordata[self._t_adr:self._t_adr + 3]])
         w = w + self._bias + self._noise * self._rng.standard_normal(6)
-        w = np.where(self._quant > 0, np.round(w / np.where(self._quant > 0, self._quant, 1)) * self._quant, w)
-        self._lag.append(w)
+        safe = np.where(self._quant > 0, self._quant, 1.0)
+        self._lag.append(np.where(self._quant > 0, np.round(w / safe) * safe, w))
+
+    def read(self) -> Reading:
+        d = self.data
         return Reading(t=d.time, q=d.qpos[self._qadr].copy(), qd=d.qvel[self._dadr].copy(),
                        wrench=self._lag[0].copy(), f_true=self.contact_force())
 
@@ -103,6 +110,7 @@ class SimBackend:
         for _ in range(self.n_sub):
             self._apply_friction()
             mujoco.mj_step(self.model, self.data)
+        self._sample()
 
     def _apply_friction(self) -> None:
         """Regularised Coulomb friction at the tool contact, into qfrc_applied (see module doc)."""

@@ -567,6 +567,8 @@ def default_q0(arm: RobotModel) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 def serve(cfg: EmulatorConfig, echo: Callable[[str], None] = print) -> int:
     """Run an emulator until SIGINT/SIGTERM or cfg.lifetime; prints `READY host` once listening."""
+    # The default 5 ms GIL switch interval would let one busy thread delay the 2 ms data stream.
+    sys.setswitchinterval(0.0002)
     emu = Emulator(cfg, echo=lambda s: (echo(s), sys.stdout.flush()))
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -9,8 +9,10 @@ Entity paths (stable; each per-tick entity holds one row per control tick):
   force/f_des           Scalars (1)  N      desired contact force
   force/f_true          Scalars (1)  N      simulated contact force (NaN on hardware)
   force/error           Scalars (1)  N      f_des - f_meas
-  wrench/raw/sensor     Scalars (6)  N, N m [Fx Fy Fz Mx My Mz] raw F/T (bias/gravity compensated), sensor frame
-  wrench/raw/world      Scalars (6)  N, N m the same rotated into world by tcp_quat (sensor and TCP share axes)
+  wrench/raw/sensor     Scalars (6)  N, N m [Fx Fy Fz Mx My Mz] raw F/T (bias/gravity compensated),
+                                            sensor frame
+  wrench/raw/world      Scalars (6)  N, N m the same rotated into world by tcp_quat (sensor and TCP
+                                            frames share their axes)
   wrench/filt/sensor    Scalars (6)  N, N m Kalman-filtered wrench, sensor frame
   wrench/filt/world     Scalars (6)  N, N m Kalman-filtered wrench, world frame
   kalman/innovation     Scalars (6)  N, N m Kalman innovation y - H x_pred, sensor frame
@@ -163,53 +165,96 @@ def default_blueprint() -> rrb.Blueprint:
 # --- opening a recording --------------------------------------------------------------------------
 
 def display_available() -> bool:
-    """Whether a native viewer window can open here (Linux: X11 or Wayland; macOS/Windows: assumed)."""
-    if sys.platform.startswith("linux"):
-        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    return True
+    """Whether a native viewer window can open here. Linux: a reachable Wayland socket or X server
+    (a stale DISPLAY, e.g. ssh without X forwarding, counts as none); macOS/Windows: assumed."""
+    if not sys.platform.startswith("linux"):
+        return True
+    wl = os.environ.get("WAYLAND_DISPLAY")
+    if wl:
+        runtime = Path(os.environ.get("XDG_RUNTIME_DIR", f"/run/user/{os.getuid()}"))
+        if (Path(wl) if os.path.isabs(wl) else runtime / wl).exists():
+            return True
+    host, _, num = os.environ.get("DISPLAY", "").rpartition(":")
+    num = num.split(".")[0]
+    if not num.isdigit():
+        return False
+    if host in ("", "unix"):
+        return Path(f"/tmp/.X11-unix/X{num}").exists()
+    return _port_open(host, 6000 + int(num))
 
 
-def _viewer_listening(url: str, timeout: float = 0.5) -> bool:
-    u = urlparse(url.replace("rerun+", "", 1))
+def _port_open(host: str, port: int, timeout: float = 0.5) -> bool:
     try:
-        with socket.create_connection((u.hostname or "127.0.0.1", u.port or 9876), timeout=timeout):
+        with socket.create_connection((host, port), timeout=timeout):
             return True
     except OSError:
         return False
 
 
+def rerun_executable() -> str | None:
+    """The `rerun` viewer binary: on PATH, else next to this Python (an unactivated venv)."""
+    exe = shutil.which("rerun")
+    if exe:
+        return exe
+    local = Path(sys.executable).with_name("rerun")
+    return str(local) if local.is_file() else None
+
+
+def _viewer_listening(url: str) -> bool:
+    u = urlparse(url.replace("rerun+", "", 1))
+    return _port_open(u.hostname or "127.0.0.1", u.port or 9876)
+
+
+def _stream(rec: rr.RecordingStream, url: str, rrd: Path | None, bp: rrb.Blueprint) -> None:
+    """Stream to the viewer at url, and tee into rrd when given (so a crashed viewer loses nothing)."""
+    if rrd is None:
+        rec.connect_grpc(url, default_blueprint=bp)
+        return
+    rrd.parent.mkdir(parents=True, exist_ok=True)
+    rec.set_sinks(rr.GrpcSink(url), rr.FileSink(str(rrd)), default_blueprint=bp)
+
+
 def open_recording(mode: Mode, path: str | Path | None = None, *, url: str | None = None,
                    recording_id: str | None = None, blueprint: rrb.Blueprint | None = None,
                    notify: Notify = _stderr) -> tuple[rr.RecordingStream, Mode, Path | None]:
-    """Open a recording stream on its own (not the global one) and return (stream, mode used, rrd path).
+    """Open a recording stream of its own (not the global one); returns (stream, mode used, rrd path).
 
-    mode 'save' writes `path` (an .rrd file; `DEFAULT_RRD` if None); 'spawn' starts a viewer (or reuses one
-    already listening on port 9876); 'connect' streams to a running viewer at `url` (gRPC, default
-    DEFAULT_URL). Without a display (spawn) or without a viewer listening (connect) this falls back to
-    'save' at `path` and says so through `notify`; nothing raises for a missing viewer.
+    'save'    write `path` (.rrd; DEFAULT_RRD if None), no viewer.
+    'spawn'   start the native viewer (or reuse one already listening on port 9876) and stream to it.
+    'connect' stream to a running viewer at `url` (gRPC, default DEFAULT_URL).
+    With 'spawn'/'connect' and a `path`, the stream is also written to `path`. Without a usable display
+    (spawn) or without a viewer listening (connect) this falls back to 'save' at `path` and says why
+    through `notify`; a missing viewer never raises.
     """
     bp = blueprint if blueprint is not None else default_blueprint()
-    rec = rr.RecordingStream(APP_ID, recording_id=recording_id or str(uuid.uuid4()))
-    rrd = Path(path) if path is not None else DEFAULT_RRD
+    rid = recording_id or str(uuid.uuid4())
+    rec = rr.RecordingStream(APP_ID, recording_id=rid)
+    rrd = Path(path) if path is not None else None
     reason = ""
     if mode == "spawn":
         if not display_available():
-            reason = "no display (DISPLAY/WAYLAND_DISPLAY unset), cannot open the Rerun viewer"
+            reason = (f"no display for the Rerun viewer (DISPLAY={os.environ.get('DISPLAY', '')!r}, "
+                      f"WAYLAND_DISPLAY={os.environ.get('WAYLAND_DISPLAY', '')!r})")
         else:
             try:
-                rec.spawn(default_blueprint=bp)
-                return rec, "spawn", None
+                rr.spawn(connect=False, executable_path=rerun_executable(), recording=rec)
             except Exception as e:  # viewer binary missing or failing to start: still record the run
                 reason = f"could not spawn the Rerun viewer ({e})"
+            else:
+                if _viewer_listening(DEFAULT_URL):
+                    _stream(rec, DEFAULT_URL, rrd, bp)
+                    return rec, "spawn", rrd
+                reason = "the Rerun viewer exited right after starting (no usable display?)"
     elif mode == "connect":
         target = url or DEFAULT_URL
-        # connect_grpc never fails for a missing viewer (it buffers); probe so that data isn't lost.
+        # connect_grpc never fails for a missing viewer (it buffers, then drops); probe first.
         if _viewer_listening(target):
-            rec.connect_grpc(target, default_blueprint=bp)
-            return rec, "connect", None
+            _stream(rec, target, rrd, bp)
+            return rec, "connect", rrd
         reason = f"no Rerun viewer listening at {target}"
     elif mode != "save":
         raise ValueError(f"unknown Rerun mode {mode!r}; allowed: spawn, save, connect")
+    rrd = rrd or DEFAULT_RRD
     if reason:
         notify(f"cfpc-bench: {reason}; saving the recording to {rrd} instead "
                f"(open it later with `cfpc-bench view {rrd}`).")
@@ -238,7 +283,8 @@ def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
 class RerunRecorder:
     """Streams a run into Rerun; the runner calls `on_start`, then `on_ticks` every K ticks, then `on_end`.
 
-    mode/path: see `open_recording` (`path` is the .rrd to write for 'save' and the fallback otherwise).
+    mode/path: see `open_recording`: `path` is the .rrd written in 'save' mode, the copy tee'd while
+    streaming ('spawn'/'connect'; None = stream only) and the fallback when no viewer can be reached.
     meta: scenario/controller/estimator parameters (JSON-serialisable), stored in the recording.
     mj_model: the scene's MjModel for the 3D arm; None logs the 3D points/arrow without the arm.
     min_batch: rows buffered before a send (default LIVE_BATCH when streaming, FILE_BATCH when saving);
@@ -250,6 +296,7 @@ class RerunRecorder:
                  mj_model: Any = None, *, url: str | None = None, min_batch: int | None = None,
                  notify: Notify = _stderr) -> None:
         self.meta = dict(meta or {})
+        self._notify = notify
         self.rec, self.mode_used, self.rrd_path = open_recording(mode, path, url=url, notify=notify)
         # Live viewers want low latency; files want few, large chunks.
         self.min_batch = min_batch or (LIVE_BATCH if self.mode_used != "save" else FILE_BATCH)
@@ -349,7 +396,11 @@ class RerunRecorder:
             pts = pts[np.all(np.isfinite(pts), axis=1)]
             if len(pts) > 1:
                 self.rec.log(ent, rr.LineStrips3D([pts], colors=[color], radii=[0.0008]), static=True)
-        self.rec.flush()
+        try:
+            self.rec.flush()
+        except RuntimeError as e:  # the live viewer went away; the tee'd .rrd (if any) is complete
+            self._notify(f"cfpc-bench: lost the Rerun viewer ({e})"
+                         + (f"; the recording is in {self.rrd_path}" if self.rrd_path else ""))
         self.rec.disconnect()  # writes the rrd footer, so the file is complete and indexable
         self._closed = True
         return self.rrd_path
@@ -372,13 +423,13 @@ def view_rrd(path: str | Path, notify: Notify = _stderr) -> int:
         notify(f"cfpc-bench: no such recording: {path}")
         return 2
     if display_available():
-        exe = shutil.which("rerun")
+        exe = rerun_executable()
         cmd = [exe, str(path)] if exe else [sys.executable, "-m", "rerun", str(path)]
         return subprocess.call(cmd)
     from .rrd_read import entity_rows
 
     rows = entity_rows(path)
-    notify(f"cfpc-bench: no display (DISPLAY/WAYLAND_DISPLAY unset), cannot open the Rerun viewer. "
+    notify(f"cfpc-bench: no display (DISPLAY/WAYLAND_DISPLAY unset or unreachable), cannot open the viewer. "
            f"{path} holds {len(rows)} per-tick entities; open it on a machine with a display "
            f"(`rerun {path.name}`), or serve it to a browser with `rerun --web-viewer {path}`.")
     for ent, n in sorted(rows.items()):

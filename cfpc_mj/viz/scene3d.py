@@ -102,8 +102,8 @@ def geom_archetype(m: mujoco.MjModel, g: int) -> rr.AsComponents | None:
     if t == G.mjGEOM_BOX:
         return rr.Boxes3D(half_sizes=[size], colors=color, fill_mode="solid")
     if t == G.mjGEOM_PLANE:
-        return rr.Boxes3D(half_sizes=[[size[0], size[1], PLANE_THICKNESS]], centers=[[0, 0, -PLANE_THICKNESS]],
-                          colors=color, fill_mode="solid")
+        return rr.Boxes3D(half_sizes=[[size[0], size[1], PLANE_THICKNESS]],
+                          centers=[[0, 0, -PLANE_THICKNESS]], colors=color, fill_mode="solid")
     if t == G.mjGEOM_CYLINDER:  # MuJoCo: radius, half-length; centred on local z like Rerun's
         return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=color, fill_mode="solid")
     if t == G.mjGEOM_CAPSULE:  # Rerun's capsule starts at the origin; MuJoCo's is centred
@@ -171,7 +171,8 @@ class ArmPoser:
         # Hot loop (~2 us/tick): a slice instead of fancy indexing when the joints are contiguous, and
         # whole-array copies; the bodies are picked out afterwards, vectorised.
         adr = self.adr
-        qsl = slice(int(adr[0]), int(adr[0]) + 6) if np.array_equal(adr, np.arange(adr[0], adr[0] + 6)) else adr
+        contiguous = np.array_equal(adr, np.arange(adr[0], adr[0] + 6))
+        qsl = slice(int(adr[0]), int(adr[0]) + 6) if contiguous else adr
         qpos, kin = d.qpos, mujoco.mj_kinematics
         for i in range(n):
             if ok[i]:  # unfilled (NaN) rows keep the previous pose

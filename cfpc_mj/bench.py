@@ -1,0 +1,644 @@
+"""The benchmark matrix (surfaces x profiles x controllers x seeds), its summary, and the CI gate.
+
+One *case* is one closed-loop run of a built-in scenario (or a YAML path) with one controller preset,
+one force profile and one sensor-noise seed. Each case builds everything (scenario, backend,
+kinematics, estimator, controller) from its inputs inside the worker, so the same case gives the same
+metrics alone, in the local process pool, or on Ray.
+
+Cases run on a `concurrent.futures.ProcessPoolExecutor` (spawn context) with `jobs` workers, or on a
+Ray cluster (`ray=ADDRESS`, optional extra). Every finished case is appended at once to
+`results.jsonl`, so nothing computed is lost if the matrix is interrupted; a case that raises, goes
+unstable or fails is recorded with status and reason and the rest of the matrix completes.
+
+Outputs in `out/`: `results.jsonl` (one record per case), `summary.json` (per cell =
+surface/profile/controller[/param=value]: mean, std and per-seed values of every metric),
+`summary.md` (controllers side by side) and `comparison.png`.
+
+Units follow metrics.py: forces N, times s, overshoot_pct %, tangential_rmse m.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+SUMMARY_VERSION = 1
+DEFAULT_SURFACES = ("plane", "slope", "curved", "stepped")
+DEFAULT_PROFILES = ("constant", "variable")
+DEFAULT_CONTROLLERS = ("hfpc", "cfpc")
+DEFAULT_SEEDS = 3
+#: Metrics the regression gate defends (lower is better for all three).
+GATED_METRICS = ("overshoot_n", "settling_time", "rmse")
+#: Metrics shown in summary.md / the compare table.
+SHOWN_METRICS = ("overshoot_n", "overshoot_pct", "settling_time", "rmse", "steady_state_error",
+                 "tangential_rmse")
+#: Sweepable parameters: controller scalars (compose overrides) or scenario fields.
+SWEEP_PARAMS = ("lam", "f_lim", "beta", "k_e", "noise", "control_rate")
+CTRL_PARAMS = ("lam", "f_lim", "beta")
+
+
+# -- cases -------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Case:
+    """One run. surface: built-in scenario name or YAML path; profile: 'constant' | 'variable';
+    controller: preset name; seed: sensor-noise seed; duration: simulated s (None: scenario's);
+    param/value: one swept parameter (see SWEEP_PARAMS) or None."""
+
+    surface: str
+    profile: str
+    controller: str
+    seed: int
+    duration: float | None = None
+    param: str | None = None
+    value: float | None = None
+
+    @property
+    def cell(self) -> str:
+        """Cell key: surface/profile/controller[/param=value] (seeds are aggregated in a cell)."""
+        key = f"{self.surface}/{self.profile}/{self.controller}"
+        return key if self.param is None else f"{key}/{self.param}={self.value:g}"
+
+    @property
+    def key(self) -> str:
+        return f"{self.cell}#seed{self.seed}"
+
+
+@dataclass
+class CaseResult:
+    """What one case produced. status: 'ok' | 'unstable' | 'failed'; metrics: Metrics as a dict
+    (None if the case raised); wall_time: s of the run itself."""
+
+    case: Case
+    status: str
+    reason: str = ""
+    metrics: dict[str, Any] | None = None
+    wall_time: float = 0.0
+    worker: int = field(default_factory=os.getpid)
+
+    def to_record(self) -> dict[str, Any]:
+        rec = asdict(self)
+        rec["cell"] = self.case.cell
+        rec["key"] = self.case.key
+        return rec
+
+
+def build_scenario(case: Case):
+    """The scenario of a case: the built-in (or file) scenario with seed, duration and any swept
+    scenario field applied. Raises ScenarioError / ValueError for impossible cases."""
+    from .scenario import load_scenario
+
+    scn = load_scenario(case.surface)
+    d = scn.model_dump()
+    d["seed"] = int(case.seed)
+    if case.duration is not None:
+        d["timing"] = {**d["timing"], "duration": float(case.duration)}
+    if case.param == "k_e":
+        d["surface"] = {**d["surface"], "k_e": float(case.value)}
+    elif case.param == "noise":  # force std (N); torque std scaled in proportion
+        ratio = float(case.value) / d["sensor"]["noise_force"] if d["sensor"]["noise_force"] > 0 else 0.0
+        d["sensor"] = {**d["sensor"], "noise_force": float(case.value),
+                       "noise_torque": d["sensor"]["noise_torque"] * ratio if ratio else 0.0}
+    elif case.param == "control_rate":
+        d["timing"] = {**d["timing"], "control_rate": float(case.value)}
+    return type(scn).model_validate(d)
+
+
+def build_controller(case: Case, scn):
+    """The controller preset of a case, with a swept controller scalar applied (compose)."""
+    from .controller import compose
+    from .runner import default_controller
+
+    ctrl = default_controller(scn, case.controller)
+    if case.param in CTRL_PARAMS:
+        ctrl = compose(ctrl, **{case.param: float(case.value)})
+    return ctrl
+
+
+def _run_one(scn, ctrl, profile: str):
+    """The run itself (a seam for tests)."""
+    from .runner import run
+
+    return run(scn, ctrl, profile)
+
+
+def run_case(case: Case) -> CaseResult:
+    """Run one case from scratch; never raises (a crash becomes status 'failed' with its reason)."""
+    t0 = time.perf_counter()
+    try:
+        from .metrics import compute_metrics
+
+        scn = build_scenario(case)
+        ctrl = build_controller(case, scn)
+        res = _run_one(scn, ctrl, case.profile)
+        m = compute_metrics(res.trace, res.status)
+        return CaseResult(case, res.status, res.reason, asdict(m), time.perf_counter() - t0)
+    except Exception as exc:  # noqa: BLE001 - any crash is a failed case, the matrix goes on
+        return CaseResult(case, "failed", f"{type(exc).__name__}: {exc}", None, time.perf_counter() - t0)
+
+
+def matrix(surfaces: Sequence[str] = DEFAULT_SURFACES, profiles: Sequence[str] = DEFAULT_PROFILES,
+           controllers: Sequence[str] = DEFAULT_CONTROLLERS, seeds: int | Sequence[int] = DEFAULT_SEEDS,
+           duration: float | None = None, param: str | None = None,
+           values: Sequence[float] = ()) -> list[Case]:
+    """All cases of the matrix. seeds: a count (0..N-1) or explicit seeds."""
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    vals: list[float | None] = list(values) if param else [None]
+    return [Case(s, p, c, sd, duration, param, v)
+            for s in surfaces for p in profiles for c in controllers for v in vals for sd in seed_list]
+
+
+# -- execution ---------------------------------------------------------------------------------------
+def _warm_up() -> None:
+    """Write the kinematics' cached robot XML once in the parent so that workers never race on it."""
+    from . import model as scene_model
+    from .kinematics import _cached_file
+
+    _cached_file(scene_model.robot_xml())
+
+
+def _worker_init() -> None:
+    """Per worker: single-threaded BLAS, and the heavy imports (mujoco, pinocchio) done once up front
+    so that a case's wall_time is its run alone."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    from . import metrics, runner  # noqa: F401
+
+
+def execute(cases: Sequence[Case], jobs: int = 2, results_path: Path | None = None,
+            ray: str | None = None,
+            on_result: Callable[[CaseResult], None] | None = None) -> list[CaseResult]:
+    """Run cases; append each finished one to results_path (JSON lines) at once. jobs <= 1 runs in this
+    process (no pool); ray: a Ray address ('auto', 'ray://host:10001', 'local') to run there instead."""
+    if results_path is not None:
+        results_path.parent.mkdir(parents=True, exist_ok=True)
+    done: list[CaseResult] = []
+
+    def record(r: CaseResult) -> None:
+        if results_path is not None:
+            with results_path.open("a") as f:
+                f.write(json.dumps(r.to_record(), allow_nan=True) + "\n")
+                f.flush()
+        done.append(r)
+        if on_result:
+            on_result(r)
+
+    if ray:
+        _execute_ray(cases, ray, record)
+    elif jobs <= 1:
+        for c in cases:
+            record(run_case(c))
+    else:
+        _warm_up()
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")  # inherited by the spawned workers
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
+                                 initializer=_worker_init) as pool:
+            pending = {pool.submit(run_case, c): c for c in cases}
+            while pending:
+                fin, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in fin:
+                    c = pending.pop(fut)
+                    try:
+                        r = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - a dead worker (BrokenProcessPool, ...)
+                        r = CaseResult(c, "failed", f"worker died: {type(exc).__name__}: {exc}")
+                    record(r)
+    order = {c.key: i for i, c in enumerate(cases)}
+    return sorted(done, key=lambda r: order.get(r.case.key, 0))
+
+
+class RayUnavailable(RuntimeError):
+    """--ray was given but the optional `ray` extra is not installed."""
+
+
+def _execute_ray(cases: Sequence[Case], address: str, record: Callable[[CaseResult], None]) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailable("--ray needs the optional Ray extra: pip install 'cfpc-bench[ray]' "
+                             "(ray is not importable in this environment)") from None
+    ray.init(address=None if address == "local" else address, ignore_reinit_error=True)
+    remote = ray.remote(num_cpus=1)(run_case)
+    refs = {remote.remote(c): c for c in cases}
+    while refs:
+        ready, _ = ray.wait(list(refs), num_returns=1)
+        for ref in ready:
+            c = refs.pop(ref)
+            try:
+                r = ray.get(ref)
+            except Exception as exc:  # noqa: BLE001 - a lost task is a failed case
+                r = CaseResult(c, "failed", f"ray task failed: {type(exc).__name__}: {exc}")
+            record(r)
+
+
+# -- summary -----------------------------------------------------------------------------------------
+def _metric_names() -> list[str]:
+    from .metrics import Metrics
+
+    return [f.name for f in fields(Metrics) if f.name not in ("status", "force_source")]
+
+
+def _num(x: Any) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return math.nan
+    return v
+
+
+def _stats(vals: list[float]) -> tuple[float, float]:
+    fin = [v for v in vals if math.isfinite(v)]
+    if not fin:
+        return math.nan, math.nan
+    mean = sum(fin) / len(fin)
+    std = math.sqrt(sum((v - mean) ** 2 for v in fin) / len(fin))
+    return mean, std
+
+
+def summarize(results: Iterable[CaseResult], meta: dict[str, Any] | None = None) -> dict[str, Any]:
+    """summary.json content. Per cell: surface, profile, controller, param, value, seeds, n, n_ok,
+    failed [{seed, status, reason}], metrics {name: {mean, std, values}} where values are per seed
+    (null for a failed/unstable seed; mean and std (population) over the finite ones). A cell whose
+    value is NaN/None in every seed (e.g. never settled) has mean null."""
+    names = _metric_names()
+    cells: dict[str, dict[str, Any]] = {}
+    for r in results:
+        c = r.case
+        cell = cells.setdefault(c.cell, {"surface": c.surface, "profile": c.profile,
+                                         "controller": c.controller, "param": c.param, "value": c.value,
+                                         "seeds": [], "n": 0, "n_ok": 0, "failed": [], "wall_time": [],
+                                         "_vals": {n: [] for n in names}})
+        cell["seeds"].append(c.seed)
+        cell["n"] += 1
+        cell["wall_time"].append(round(r.wall_time, 3))
+        ok = r.status == "ok" and r.metrics is not None
+        if ok:
+            cell["n_ok"] += 1
+        else:
+            cell["failed"].append({"seed": c.seed, "status": r.status, "reason": r.reason})
+        for n in names:
+            cell["_vals"][n].append(_num(r.metrics.get(n)) if ok else math.nan)
+    for cell in cells.values():
+        vals = cell.pop("_vals")
+        cell["metrics"] = {}
+        for n, v in vals.items():
+            mean, std = _stats(v)
+            cell["metrics"][n] = {"mean": _j(mean), "std": _j(std), "values": [_j(x) for x in v]}
+    return {"version": SUMMARY_VERSION, "meta": meta or {}, "cells": dict(sorted(cells.items()))}
+
+
+def _j(x: float) -> float | None:
+    """JSON-safe float: NaN -> null."""
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _fmt(m: dict[str, Any] | None, digits: int = 2) -> str:
+    if not m or m.get("mean") is None:
+        return "n/a"
+    return f"{m['mean']:.{digits}f} ± {m['std']:.{digits}f}"
+
+
+def summary_markdown(summary: dict[str, Any]) -> str:
+    """Table: one row per surface/profile[/param], controllers side by side for each shown metric."""
+    cells = summary["cells"]
+    ctrls = sorted({c["controller"] for c in cells.values()}, key=lambda x: (x != "hfpc", x))
+    groups: dict[str, dict[str, dict]] = {}
+    for cell in cells.values():
+        g = f"{cell['surface']}/{cell['profile']}"
+        if cell.get("param"):
+            g += f"/{cell['param']}={cell['value']:g}"
+        groups.setdefault(g, {})[cell["controller"]] = cell
+    lines = ["# Benchmark summary", "",
+             "Mean ± std over seeds. overshoot_n, steady_state_error, rmse: N; overshoot_pct: %; "
+             "settling_time: s; tangential_rmse: mm.", ""]
+    for metric in SHOWN_METRICS:
+        lines += [f"## {metric}", "", "| cell | " + " | ".join(ctrls) + " |",
+                  "|---|" + "---|" * len(ctrls)]
+        for g, by in groups.items():
+            row = []
+            for c in ctrls:
+                m = by.get(c, {}).get("metrics", {}).get(metric)
+                if metric == "tangential_rmse" and m and m.get("mean") is not None:
+                    m = {"mean": m["mean"] * 1e3, "std": m["std"] * 1e3}
+                row.append(_fmt(m, 3 if metric == "tangential_rmse" else 2))
+            lines.append(f"| {g} | " + " | ".join(row) + " |")
+        lines.append("")
+    failed = [(k, f) for k, c in cells.items() for f in c["failed"]]
+    if failed:
+        lines += ["## Failed cases", ""] + [f"- {k} seed {f['seed']}: {f['status']}: {f['reason']}"
+                                            for k, f in failed] + [""]
+    return "\n".join(lines)
+
+
+def plot_summary(summary: dict[str, Any], path: Path) -> Path:
+    """Grouped bars (mean, std error bars) of the gated metrics per surface/profile, one bar per
+    controller; written as a PNG with the Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    cells = summary["cells"]
+    ctrls = sorted({c["controller"] for c in cells.values()}, key=lambda x: (x != "hfpc", x))
+    groups = sorted({k.rsplit("/", 1)[0] if not c.get("param") else
+                     f"{c['surface']}/{c['profile']}/{c['param']}={c['value']:g}"
+                     for k, c in cells.items()})
+    units = {"overshoot_n": "N", "settling_time": "s", "rmse": "N"}
+    fig, axes = plt.subplots(len(GATED_METRICS), 1, figsize=(max(6, 1.2 * len(groups) + 2), 9),
+                             squeeze=False)
+    x = np.arange(len(groups))
+    w = 0.8 / max(1, len(ctrls))
+    for ax, metric in zip(axes[:, 0], GATED_METRICS, strict=True):
+        for j, c in enumerate(ctrls):
+            means, stds = [], []
+            for g in groups:
+                parts = g.split("/")
+                key = "/".join(parts[:2] + [c] + parts[2:])
+                m = cells.get(key, {}).get("metrics", {}).get(metric, {})
+                means.append(m.get("mean") if m.get("mean") is not None else np.nan)
+                stds.append(m.get("std") if m.get("std") is not None else 0.0)
+            ax.bar(x + (j - (len(ctrls) - 1) / 2) * w, means, w, yerr=stds, capsize=3, label=c)
+        ax.set_ylabel(f"{metric} ({units[metric]})")
+        ax.set_xticks(x, groups, rotation=30, ha="right", fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0, 0].legend()
+    axes[0, 0].set_title("HFPC vs CFPC (mean ± std over seeds)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_outputs(results: Sequence[CaseResult], out: Path, meta: dict[str, Any]) -> dict[str, Any]:
+    """summary.json, summary.md and comparison.png in out; returns the summary."""
+    summary = summarize(results, meta)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    (out / "summary.md").write_text(summary_markdown(summary))
+    try:
+        plot_summary(summary, out / "comparison.png")
+    except Exception as exc:  # noqa: BLE001 - a plot problem must not lose the summary
+        summary["meta"]["plot_error"] = str(exc)
+    return summary
+
+
+def bench(cases: Sequence[Case], out: Path, jobs: int = 2, ray: str | None = None,
+          on_result: Callable[[CaseResult], None] | None = None) -> dict[str, Any]:
+    """Run cases into out/ (results.jsonl fresh each call) and write the summary; returns it."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.jsonl"
+    if results_path.exists():
+        results_path.unlink()
+    t0 = time.perf_counter()
+    results = execute(cases, jobs=jobs, results_path=results_path, ray=ray, on_result=on_result)
+    wall = time.perf_counter() - t0
+    meta = {"n_cases": len(cases), "jobs": jobs, "ray": ray, "wall_time_s": round(wall, 2),
+            "n_failed": sum(r.status != "ok" for r in results),
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    return write_outputs(results, out, meta)
+
+
+def sweep(param: str, values: Sequence[float], out: Path, surfaces: Sequence[str] = ("plane",),
+          profiles: Sequence[str] = ("constant",), controllers: Sequence[str] = DEFAULT_CONTROLLERS,
+          seeds: int | Sequence[int] = 1, jobs: int = 2, ray: str | None = None,
+          duration: float | None = None,
+          on_result: Callable[[CaseResult], None] | None = None) -> dict[str, Any]:
+    """Sweep one parameter over values on the same pool (or Ray). param: lam (1), f_lim (N),
+    beta (1, the adaptation gain), k_e (N/m, true contact stiffness; the controller's nominal
+    follows it by the scenario's factor), noise (N, force-noise std; torque std scaled alike),
+    control_rate (Hz; 1/(rate * physics_dt) must be an integer). Cells are keyed
+    surface/profile/controller/param=value."""
+    if param not in SWEEP_PARAMS:
+        raise ValueError(f"unknown sweep parameter {param!r}; allowed: {', '.join(SWEEP_PARAMS)}")
+    cases = matrix(surfaces, profiles, controllers, seeds, duration, param, values)
+    return bench(cases, out, jobs=jobs, ray=ray, on_result=on_result)
+
+
+# -- the gate ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Tolerance:
+    """A gated metric regresses when new > old * (1 + rel) + abs_floor[metric] (or turns undefined:
+    finite before, NaN/null now, e.g. never settles). rel: fraction (0.1 = 10%); abs_floor: units of
+    the metric (N for overshoot_n and rmse, s for settling_time) so that near-zero values do not trip
+    on noise. cfpc_overshoot_pct (%) and noise_floor_n (N): see `compare`."""
+
+    rel: float = 0.10
+    abs_floor: dict[str, float] = field(default_factory=lambda: {"overshoot_n": 0.2, "settling_time": 0.1,
+                                                                  "rmse": 0.05})
+    cfpc_overshoot_pct: float = 2.0
+    noise_floor_n: float = 0.2
+
+    def limit(self, metric: str, old: float) -> float:
+        return old * (1.0 + self.rel) + self.abs_floor.get(metric, 0.0)
+
+
+def _load(path: str | Path | dict) -> dict[str, Any]:
+    return path if isinstance(path, dict) else json.loads(Path(path).read_text())
+
+
+def _mean(cell: dict | None, metric: str) -> float:
+    if not cell:
+        return math.nan
+    v = cell.get("metrics", {}).get(metric, {}).get("mean")
+    return math.nan if v is None else float(v)
+
+
+def compare(baseline_path: str | Path | dict, new_path: str | Path | dict,
+            tolerance: float | Tolerance = Tolerance()) -> tuple[bool, list[dict[str, Any]], list[str]]:
+    """Gate a new summary against the baseline. Returns (ok, rows, messages); rows hold per cell and
+    gated metric: cell, metric, old, new, limit, status ('ok' | 'regressed' | 'improved' | 'missing').
+
+    Fails when:
+    1. a baseline cell is missing from the new summary, or a cell has failed/unstable seeds in the new
+       summary that it did not have in the baseline;
+    2. a gated metric (overshoot_n N, settling_time s, rmse N; cell means over seeds) regresses:
+       new > old * (1 + rel) + abs_floor (Tolerance; a float tolerance means rel with the default
+       floors), or becomes undefined (null) where it was finite;
+    3. CFPC stops beating HFPC on overshoot, defined per surface/profile (cell means) as ALL of:
+       cfpc overshoot_pct < cfpc_overshoot_pct (2 %), and cfpc overshoot_n <= hfpc-naive
+       overshoot_n (when an hfpc-naive cell exists), and cfpc overshoot_n <= hfpc overshoot_n +
+       noise_floor_n (0.2 N; careful HFPC and CFPC both stay under 1 % overshoot, so a strict
+       inequality would gate on sensor noise).
+    Cells only in the new summary are reported (messages) but do not fail."""
+    tol = tolerance if isinstance(tolerance, Tolerance) else Tolerance(rel=float(tolerance))
+    base, new = _load(baseline_path)["cells"], _load(new_path)["cells"]
+    rows: list[dict[str, Any]] = []
+    msgs: list[str] = []
+    ok = True
+    for key, bcell in base.items():
+        ncell = new.get(key)
+        if ncell is None:
+            ok = False
+            msgs.append(f"FAIL missing cell {key}")
+            rows += [{"cell": key, "metric": m, "old": _mean(bcell, m), "new": math.nan, "limit": math.nan,
+                      "status": "missing"} for m in GATED_METRICS]
+            continue
+        n_fail_old, n_fail_new = len(bcell.get("failed", [])), len(ncell.get("failed", []))
+        if n_fail_new > n_fail_old:
+            ok = False
+            reasons = "; ".join(f"seed {f['seed']}: {f['reason']}" for f in ncell["failed"])
+            msgs.append(f"FAIL {key}: {n_fail_new} failed case(s) (baseline {n_fail_old}): {reasons}")
+        for m in GATED_METRICS:
+            old, cur = _mean(bcell, m), _mean(ncell, m)
+            lim = tol.limit(m, old) if math.isfinite(old) else math.nan
+            if math.isfinite(old) and not math.isfinite(cur):
+                status = "regressed"
+                msgs.append(f"FAIL {key} {m}: was {old:.3f}, now undefined")
+            elif math.isfinite(old) and cur > lim:
+                status = "regressed"
+                msgs.append(f"FAIL {key} {m}: {cur:.3f} > limit {lim:.3f} (baseline {old:.3f})")
+            elif math.isfinite(old) and cur < old - tol.abs_floor.get(m, 0.0):
+                status = "improved"
+            else:
+                status = "ok"
+            ok &= status != "regressed"
+            rows.append({"cell": key, "metric": m, "old": old, "new": cur, "limit": lim, "status": status})
+    for key in new.keys() - base.keys():
+        msgs.append(f"note: new cell {key} not in the baseline (not gated)")
+    # 3. CFPC vs HFPC overshoot, per surface/profile[/param] group of the new summary
+    for key, cell in new.items():
+        if cell.get("controller") != "cfpc":
+            continue
+        parts = key.split("/")
+
+        def sib(ctrl: str, parts: list[str] = parts) -> dict | None:
+            return new.get("/".join(parts[:2] + [ctrl] + parts[3:]))
+
+        c_os, c_pct = _mean(cell, "overshoot_n"), _mean(cell, "overshoot_pct")
+        if not (c_pct < tol.cfpc_overshoot_pct):
+            ok = False
+            msgs.append(f"FAIL {key}: CFPC overshoot {c_pct:.2f} % is not < {tol.cfpc_overshoot_pct:g} %")
+        naive = sib("hfpc-naive")
+        if naive is not None and not (c_os <= _mean(naive, "overshoot_n")):
+            ok = False
+            msgs.append(f"FAIL {key}: CFPC overshoot {c_os:.3f} N > HFPC-naive "
+                        f"{_mean(naive, 'overshoot_n'):.3f} N")
+        hf = sib("hfpc")
+        if hf is not None and not (c_os <= _mean(hf, "overshoot_n") + tol.noise_floor_n):
+            ok = False
+            msgs.append(f"FAIL {key}: CFPC overshoot {c_os:.3f} N > HFPC {_mean(hf, 'overshoot_n'):.3f} N "
+                        f"+ {tol.noise_floor_n:g} N")
+    return ok, rows, msgs
+
+
+# -- CLI entry points (wired into the typer app by cli.py) -------------------------------------------
+def _progress_run(cases: Sequence[Case], run: Callable[[Callable[[CaseResult], None]], dict]) -> dict:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("[bold]bench"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  TextColumn("{task.description}")) as prog:
+        task = prog.add_task("", total=len(cases))
+
+        def on_result(r: CaseResult) -> None:
+            tag = "" if r.status == "ok" else f" [red]{r.status}[/red]"
+            prog.update(task, advance=1, description=f"{r.case.key} {r.wall_time:.1f}s{tag}")
+
+        return run(on_result)
+
+
+def _print_summary(summary: dict[str, Any], out: Path) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    table = Table(title=f"benchmark ({summary['meta'].get('n_cases')} cases, "
+                        f"{summary['meta'].get('wall_time_s')} s wall, jobs={summary['meta'].get('jobs')})")
+    for col in ("cell", "ok/n", "overshoot N", "overshoot %", "settling s", "rmse N"):
+        table.add_column(col)
+    for key, c in summary["cells"].items():
+        m = c["metrics"]
+        table.add_row(key, f"{c['n_ok']}/{c['n']}", _fmt(m["overshoot_n"]), _fmt(m["overshoot_pct"]),
+                      _fmt(m["settling_time"]), _fmt(m["rmse"]))
+    con.print(table)
+    for key, c in summary["cells"].items():
+        for f in c["failed"]:
+            con.print(f"[red]{key} seed {f['seed']}: {f['status']}: {f['reason']}[/red]")
+    con.print(f"wrote {out}/summary.json, summary.md, comparison.png, results.jsonl")
+
+
+def bench_main(surfaces: Sequence[str] | None = None, controllers: Sequence[str] | None = None,
+               profiles: Sequence[str] | None = None, seeds: int = DEFAULT_SEEDS, jobs: int = 2,
+               out: str | Path = "runs/bench", ray: str | None = None,
+               duration: float | None = None) -> int:
+    """`cfpc-bench bench`: run the matrix with a progress bar and print the summary table. Returns an
+    exit code: 0 when every case ran ok, 1 when some failed (the summary is written either way), 2
+    when --ray was asked for without Ray."""
+    cases = matrix(surfaces or DEFAULT_SURFACES, profiles or DEFAULT_PROFILES,
+                   controllers or DEFAULT_CONTROLLERS, seeds, duration)
+    out = Path(out)
+    try:
+        summary = _progress_run(cases, lambda cb: bench(cases, out, jobs=jobs, ray=ray, on_result=cb))
+    except RayUnavailable as exc:
+        from rich.console import Console
+
+        Console(stderr=True).print(f"[red]{exc}[/red]")
+        return 2
+    _print_summary(summary, out)
+    return 0 if summary["meta"]["n_failed"] == 0 else 1
+
+
+def sweep_main(param: str, values: Sequence[float], surfaces: Sequence[str] | None = None,
+               controllers: Sequence[str] | None = None, profiles: Sequence[str] | None = None,
+               seeds: int = 1, jobs: int = 2, out: str | Path = "runs/sweep", ray: str | None = None,
+               duration: float | None = None) -> int:
+    """`cfpc-bench sweep PARAM VALUES...`: like bench_main over one swept parameter."""
+    cases = matrix(surfaces or ("plane",), profiles or ("constant",), controllers or DEFAULT_CONTROLLERS,
+                   seeds, duration, param, values)
+    if param not in SWEEP_PARAMS:
+        from rich.console import Console
+
+        Console(stderr=True).print(f"[red]unknown sweep parameter {param!r}; allowed: "
+                                   f"{', '.join(SWEEP_PARAMS)}[/red]")
+        return 2
+    out = Path(out)
+    try:
+        summary = _progress_run(cases, lambda cb: bench(cases, out, jobs=jobs, ray=ray, on_result=cb))
+    except RayUnavailable as exc:
+        from rich.console import Console
+
+        Console(stderr=True).print(f"[red]{exc}[/red]")
+        return 2
+    _print_summary(summary, out)
+    return 0 if summary["meta"]["n_failed"] == 0 else 1
+
+
+def compare_main(baseline: str | Path, new: str | Path, tolerance: float = 0.10) -> int:
+    """`cfpc-bench compare BASELINE NEW [--tolerance REL]`: print the side-by-side table and the
+    failures; returns 0 (pass) or 1 (regression, missing cell, or CFPC overshoot gate broken)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    try:
+        ok, rows, msgs = compare(baseline, new, Tolerance(rel=tolerance))
+    except (OSError, json.JSONDecodeError, KeyError) as exc:
+        con.print(f"[red]cannot compare: {exc}[/red]")
+        return 1
+    table = Table(title=f"compare {baseline} -> {new} (limit = old x {1 + tolerance:g} + floor)")
+    for col in ("cell", "metric", "baseline", "new", "limit", "status"):
+        table.add_column(col)
+    colour = {"ok": "green", "improved": "cyan", "regressed": "red", "missing": "red"}
+    for r in rows:
+        table.add_row(r["cell"], r["metric"], _f3(r["old"]), _f3(r["new"]), _f3(r["limit"]),
+                      f"[{colour[r['status']]}]{r['status']}[/]")
+    con.print(table)
+    for m in msgs:
+        con.print(f"[red]{m}[/red]" if m.startswith("FAIL") else m)
+    con.print("[green]PASS[/green]" if ok else "[red]FAIL[/red]")
+    return 0 if ok else 1
+
+
+def _f3(x: float) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.3f}"

@@ -1,0 +1,67 @@
+"""Pinocchio kinematics from the same MJCF against MuJoCo and finite differences."""
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cfpc_mj import model as M
+from cfpc_mj.kinematics import Kinematics
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return Kinematics()
+
+
+@pytest.fixture(scope="module")
+def mj():
+    m = mujoco.MjModel.from_xml_string(M.robot_xml())
+    return m, mujoco.MjData(m)
+
+
+def _random_q(n, seed=1):
+    return np.random.default_rng(seed).uniform(-3.0, 3.0, size=(n, 6))
+
+
+def test_tcp_pose_matches_mujoco(kin, mj):
+    m, d = mj
+    for q in _random_q(20):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        p, R = kin.tcp_pose(q)
+        assert np.abs(p - d.site(M.TCP_SITE).xpos).max() < 1e-9
+        assert np.abs(R - d.site(M.TCP_SITE).xmat.reshape(3, 3)).max() < 1e-9
+        Rs = kin.sensor_rotation(q)
+        assert np.abs(Rs - d.site(M.FT_SITE).xmat.reshape(3, 3)).max() < 1e-9
+
+
+def test_jacobian_matches_mj_jacsite(kin, mj):
+    m, d = mj
+    jp, jr = np.zeros((3, 6)), np.zeros((3, 6))
+    for q in _random_q(10, seed=2):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_jacSite(m, d, jp, jr, m.site(M.TCP_SITE).id)
+        assert np.abs(kin.jacobian(q) - np.vstack([jp, jr])).max() < 1e-9
+
+
+def test_jacobian_matches_finite_differences(kin):
+    eps = 1e-6
+    for q in _random_q(5, seed=3):
+        J = kin.jacobian(q)
+        p0, R0 = kin.tcp_pose(q)
+        for j in range(6):
+            dq = np.zeros(6)
+            dq[j] = eps
+            p1, R1 = kin.tcp_pose(q + dq)
+            assert (p1 - p0) / eps == pytest.approx(J[:3, j], abs=1e-5)
+            assert pin.log3(R1 @ R0.T) / eps == pytest.approx(J[3:, j], abs=1e-5)
+
+
+def test_ik_reaches_a_pose(kin):
+    q_goal = np.array(M.HOME_Q) + np.array([0.1, -0.1, 0.15, 0.05, -0.1, 0.2])
+    p, R = kin.tcp_pose(q_goal)
+    q = kin.solve_ik(np.array(M.HOME_Q), p, R)
+    assert np.linalg.norm(kin.pose_error(q, p, R)) < 1e-8
