@@ -2,15 +2,18 @@
 without it.
 
     python benchmarks/bench_rerun.py [--ticks 5000] [--substeps 2] [--every 10] [--repeat 3] [--check]
+    python benchmarks/bench_rerun.py --scenario plane [--controller cfpc] [--repeat 2] [--check]
 
-Two measurements:
+Measurements:
   1. `log_trace` of a synthetic trace of --ticks rows into an .rrd (arm included): absolute cost, us/tick.
   2. ratio = time(run + RerunRecorder in 'save' mode) / time(run), best of --repeat, where `run` is
      `standin_run`: a stand-in for the runner's loop (per tick: --substeps mj_step of the real scene and
      the trace row filled from MjData; observer hooks every --every ticks). It has no IK, controller or
      Kalman filter, so it is cheaper than a real run and the ratio is pessimistic.
-The lead wires the real run through `logging_ratio(run, make_recorder)`: `run(observer)` must execute a
-whole run and call observer.on_start/on_ticks/on_end like the runner does (observer None = no logging).
+  3. with --scenario: the same ratio for a real run (`cfpc_mj.runner.run`, the sim backend) with the
+     recorder as its observer, which is what `cfpc-bench run ... --rrd FILE` does.
+`logging_ratio(run, make_recorder)` is the general form: `run(observer)` executes a whole run and calls
+observer.on_start/on_ticks/on_end like the runner does (observer None = no logging).
 """
 
 from __future__ import annotations
@@ -109,6 +112,23 @@ def logging_ratio(run: Callable[[Any], Any], make_recorder: Callable[[], RerunRe
     return Result(_best(lambda: run(None), repeat), _best(lambda: run(make_recorder()), repeat))
 
 
+def real_run(scenario: str, controller: str, rrd: Path, repeat: int) -> tuple[Result, int]:
+    """Ratio for `cfpc_mj.runner.run` of a built-in scenario, and its number of ticks."""
+    from cfpc_mj.backends.sim import SimBackend
+    from cfpc_mj.runner import default_controller, run
+    from cfpc_mj.scenario import load_scenario
+
+    scn = load_scenario(scenario)
+    ctrl = default_controller(scn, controller)
+    m = SimBackend(scn).model  # the recorder only reads geometry: one compile, outside the timing
+    ticks: list[int] = []
+
+    def once(obs: Any) -> None:
+        ticks.append(run(scn, ctrl, observers=[obs] if obs is not None else []).trace.n)
+
+    return logging_ratio(once, lambda: RerunRecorder("save", rrd, {}, m), repeat), ticks[-1]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--ticks", type=int, default=5000)
@@ -116,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=int, default=10, help="ticks between the runner's on_ticks calls")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--check", action="store_true", help=f"exit 1 if the ratio exceeds {TARGET_RATIO}")
+    ap.add_argument("--scenario", help="also time a real run of this built-in scenario (e.g. plane)")
+    ap.add_argument("--controller", default="cfpc")
     args = ap.parse_args(argv)
     m = bench_scene()
     with tempfile.TemporaryDirectory() as tmp:
@@ -126,12 +148,19 @@ def main(argv: list[str] | None = None) -> int:
               f"({t_log / args.ticks * 1e6:.1f} us/tick, {rrd.stat().st_size / 1e6:.1f} MB)")
         res = logging_ratio(lambda obs: standin_run(m, args.ticks, args.substeps, obs, args.every),
                             lambda: RerunRecorder("save", rrd, {}, m), args.repeat)
+        real = real_run(args.scenario, args.controller, rrd, args.repeat) if args.scenario else None
     print(f"stand-in run, {args.ticks} ticks x {args.substeps} substeps: {res.t_plain * 1e3:.1f} ms plain "
           f"({res.t_plain / args.ticks * 1e6:.1f} us/tick), {res.t_logged * 1e3:.1f} ms with --rrd")
     per_tick = (res.t_logged - res.t_plain) / args.ticks
     print(f"ratio {res.ratio:.2f} (target <= {TARGET_RATIO}; pessimistic: the stand-in has no control law)")
     print(f"logging adds {per_tick * 1e6:.1f} us/tick: a run meets the target if a tick without logging "
           f"costs >= {per_tick / (TARGET_RATIO - 1) * 1e6:.0f} us")
+    if real is not None:
+        r, n = real
+        print(f"real run {args.scenario}/{args.controller}, {n} ticks: {r.t_plain:.2f} s plain "
+              f"({r.t_plain / n * 1e6:.0f} us/tick), {r.t_logged:.2f} s with --rrd: ratio {r.ratio:.3f} "
+              f"(target <= {TARGET_RATIO})")
+        res = r  # --check judges the real run when there is one
     return 1 if args.check and res.ratio > TARGET_RATIO else 0
 
 

@@ -1,0 +1,97 @@
+"""Closed-loop behaviour on the simulated cell: the paper's claims as refined by the 1-D study.
+
+Overshoot is judged on the true contact force (20 ms average), constant 10 N profile, 500 Hz.
+The careful HFPC (debounced, bumpless) also stays under 2% here: the claim "HFPC clearly larger"
+holds against the naive HFPC (force law running from t = 0 around the nominal surface), which is
+what is asserted; the careful one is reported in the README and the benchmark.
+"""
+
+import functools
+
+import numpy as np
+import pytest
+
+from cfpc_mj.controller import compose
+from cfpc_mj.metrics import compute_metrics
+from cfpc_mj.runner import default_controller, run
+from cfpc_mj.scenario import builtin_names, load_scenario
+
+SURFACES = builtin_names()
+
+
+@functools.lru_cache(maxsize=None)
+def _metrics(surface: str, controller: str, profile: str = "constant"):
+    scn = load_scenario(surface)
+    r = run(scn, default_controller(scn, controller), profile)
+    return r.status, compute_metrics(r.trace, r.status)
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+def test_cfpc_overshoot_below_two_percent_and_naive_hfpc_far_above(surface):
+    status, cfpc = _metrics(surface, "cfpc")
+    assert status == "ok"
+    assert cfpc.overshoot_pct < 2.0
+    assert cfpc.contact_losses == 0
+    _, naive = _metrics(surface, "hfpc-naive")
+    assert naive.overshoot_pct > 10 * max(cfpc.overshoot_pct, 1.0)
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+def test_cfpc_settles_no_slower_than_careful_hfpc_at_similar_overshoot(surface):
+    _, cfpc = _metrics(surface, "cfpc")
+    _, hfpc = _metrics(surface, "hfpc")
+    assert cfpc.settling_time is not None and hfpc.settling_time is not None
+    assert cfpc.overshoot_n <= hfpc.overshoot_n + 0.2  # 0.2 N: the noise floor of the comparison
+    assert cfpc.settling_time <= 1.15 * hfpc.settling_time
+
+
+@pytest.mark.parametrize("surface", ["plane", "curved"])
+def test_variable_profile_is_tracked(surface):
+    status, m = _metrics(surface, "cfpc", "variable")
+    assert status == "ok"
+    assert m.contact_losses == 0
+    assert m.rmse_traverse < 2.0  # N, 5-30 N profile; bandwidth-limited lag, see README
+
+
+def _short(scn_name: str, **surface):
+    base = load_scenario(scn_name)
+    d = base.model_dump()
+    d["surface"].update(surface)
+    d["timing"]["duration"] = 6.0
+    d["path"]["dwell"] = 3.0
+    return type(base).model_validate(d)
+
+
+def test_adaptive_impedance_zero_steady_state_error_fixed_does_not():
+    scn = _short("plane", k_e_nominal_factor=3.0)  # the controller's k_e is 3x off
+    adaptive = default_controller(scn, "cfpc")
+    fixed = compose(adaptive, force_law="impedance")
+    m_a = compute_metrics(run(scn, adaptive).trace)
+    m_f = compute_metrics(run(scn, fixed).trace)
+    assert abs(m_a.steady_state_error) < 0.1
+    assert abs(m_f.steady_state_error) > 1.0
+
+
+def test_same_seed_same_metrics_bit_for_bit():
+    scn = _short("slope")
+    a = run(scn, default_controller(scn, "cfpc"))
+    b = run(scn, default_controller(scn, "cfpc"))
+    for key in ("f_true", "f_meas", "q_cmd"):
+        assert np.array_equal(a.trace[key], b.trace[key])
+    assert compute_metrics(a.trace).to_json() == compute_metrics(b.trace).to_json()
+    other = type(scn).model_validate({**scn.model_dump(), "seed": 7})
+    c = run(other, default_controller(other, "cfpc"))
+    assert not np.array_equal(a.trace["f_meas"], c.trace["f_meas"])
+
+
+def test_control_at_125_hz_works():
+    base = _short("plane")
+    d = base.model_dump()
+    d["timing"]["control_rate"] = 125.0
+    d["path"]["approach_speed"] = 0.0075
+    d["timing"]["duration"] = 7.0
+    scn = type(base).model_validate(d)
+    r = run(scn, default_controller(scn, "cfpc"))
+    m = compute_metrics(r.trace, r.status)
+    assert r.status == "ok" and r.trace.n == 7 * 125
+    assert m.overshoot_pct < 5.0 and abs(m.steady_state_error) < 0.3
