@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import mujoco
 import numpy as np
 
 from . import model as scene_model
@@ -96,6 +97,7 @@ def run(
     R0 = tool_rotation(nominal, s0)
     q_cmd = kin.solve_ik(np.array(scene_model.HOME_Q), nominal.point(s0) + h0 * nominal.normal(s0), R0)
     reading = backend.reset(q_cmd)
+    last_obs = 0
     for ob in observers:
         ob.on_start(trace)
     try:
@@ -108,7 +110,6 @@ def run(
         est.zero(np.array(zero[ZERO_TICKS // 2:]), kin.sensor_rotation(reading.q))
         ctl.reset(h0)
         t_start = reading.t
-        last_obs = 0
         for _ in range(n_ticks):
             reading = backend.read()
             t = reading.t - t_start
@@ -174,7 +175,7 @@ def run(
         result.status, result.reason = "failed", "interrupted (Ctrl-C)"
     finally:
         backend.close()
-        if observers and trace.n > last_obs if 'last_obs' in locals() else False:
+        if trace.n > last_obs:
             for ob in observers:
                 ob.on_ticks(trace, last_obs, trace.n)
         trace.meta.update(planner.phases())
@@ -190,8 +191,6 @@ def run(
 
 def _quat(R: np.ndarray) -> np.ndarray:
     """(w, x, y, z) of a rotation matrix."""
-    import mujoco
-
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, R.ravel())
     return q

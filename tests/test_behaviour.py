@@ -19,7 +19,7 @@ from cfpc_mj.scenario import builtin_names, load_scenario
 SURFACES = builtin_names()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _metrics(surface: str, controller: str, profile: str = "constant"):
     scn = load_scenario(surface)
     r = run(scn, default_controller(scn, controller), profile)
