@@ -73,6 +73,9 @@ def run(
     selection: str | None = typer.Option(None, help="ablation: override selection (binary|weighted)"),
     force_law: str | None = typer.Option(None, help="ablation: override force law (impedance|adaptive)"),
     rate: float | None = typer.Option(None, help="control rate (Hz), e.g. 125 like the paper's UR5"),
+    rerun: bool = typer.Option(False, "--rerun", help="stream to the Rerun viewer (spawns one or uses the one "
+                               "on port 9876); without a display it saves to --rrd or OUT/run.rrd"),
+    rrd: Path | None = typer.Option(None, "--rrd", help="save a Rerun recording to this .rrd file (no viewer)"),
 ) -> None:
     """Run one scenario with one controller; print metrics; write metrics.json and the trace."""
     from .runner import default_controller
@@ -102,10 +105,18 @@ def run(
             _fail(f"invalid option: {exc}")
     ctrl = compose(default_controller(scn, controller), selection=selection, force_law=force_law)
 
+    backend, observers = None, []
+    if rerun or rrd:
+        from .backends.sim import SimBackend
+        from .viz.rerun_log import RerunRecorder
+
+        backend = SimBackend(scn)
+        observers.append(RerunRecorder("spawn" if rerun else "save", rrd or out / "run.rrd", None, backend.model))
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=err_console, transient=True) as bar:
         task = bar.add_task(f"{scn.name} / {ctrl.name} / {profile or scn.default_profile}", total=1.0)
-        result = run_loop(scn, ctrl, profile, progress=lambda x: bar.update(task, completed=x))
+        result = run_loop(scn, ctrl, profile, backend=backend, observers=observers,
+                          progress=lambda x: bar.update(task, completed=x))
     out.mkdir(parents=True, exist_ok=True)
     result.trace.save(out)
     metrics = compute_metrics(result.trace, result.status)
@@ -114,6 +125,9 @@ def run(
                                          f"  (force: {metrics.force_source} contact force, 20 ms average)"))
     console.print(f"wrote {out / 'metrics.json'} and {out / 'trace.npz'}  "
                   f"({result.wall_time:.1f} s wall, {result.trace.n} ticks)")
+    for ob in observers:
+        if ob.rrd_path:
+            console.print(f"wrote {ob.rrd_path}  (open with: cfpc-bench view {ob.rrd_path})")
     if result.status != "ok":
         err_console.print(f"[bold red]run stopped ({result.status}):[/] {result.reason}; "
                           f"the trace so far is saved in {out}")
@@ -128,6 +142,31 @@ def show(run_dir: Path = typer.Argument(..., help="folder written by `run`")) ->
         _fail(f"no metrics.json in {run_dir}")
     m = Metrics(**json.loads(path.read_text()))
     console.print(metrics_table(m, str(run_dir)))
+
+
+@app.command()
+def view(file: Path = typer.Argument(..., help="a .rrd recording")) -> None:
+    """Open a saved Rerun recording (headless: print what it holds)."""
+    from .viz.rerun_log import view_rrd
+
+    if not file.is_file():
+        _fail(f"no such recording: {file}")
+    raise typer.Exit(view_rrd(file))
+
+
+@app.command()
+def plot(
+    run_dirs: list[Path] = typer.Argument(..., help="run folders (trace.npz + meta.json)"),
+    out: Path | None = typer.Option(None, "--out", "-o", help="folder for the PNGs [RUN_DIR/figures]"),
+) -> None:
+    """Write paper-style figures (force HFPC/CFPC, position, weights), overlaying the runs."""
+    from .viz.plots import plot_runs
+
+    for d in run_dirs:
+        if not (d / "trace.npz").is_file():
+            _fail(f"no trace.npz in {d}")
+    for p in plot_runs(run_dirs, out or run_dirs[0] / "figures"):
+        console.print(str(p))
 
 
 def main() -> None:

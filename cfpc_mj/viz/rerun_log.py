@@ -316,8 +316,7 @@ class RerunRecorder:
         name = meta.get("name") or (scen.get("name") if isinstance(scen, dict) else None)
         if name:
             rec.send_recording_name(str(name))
-        rec.log("meta", rr.TextDocument(f"```json\n{json.dumps(meta, indent=2, default=str)}\n```",
-                                        media_type=rr.MediaType.MARKDOWN), static=True)
+        self._log_meta(meta)
         flat = _flatten(meta)
         if flat:
             rec.send_property("cfpc", rr.AnyValues(**flat))
@@ -331,6 +330,10 @@ class RerunRecorder:
         rec.log("world/force", rr.Arrows3D.from_fields(radii=[0.003], colors=[[214, 39, 40]]), static=True)
         if self._poser is not None:
             self._log_geometry()
+
+    def _log_meta(self, meta: dict[str, Any]) -> None:
+        self.rec.log("meta", rr.TextDocument(f"```json\n{json.dumps(meta, indent=2, default=str)}\n```",
+                                             media_type=rr.MediaType.MARKDOWN), static=True)
 
     def _log_geometry(self) -> None:
         from .scene3d import geom_archetype
@@ -390,6 +393,7 @@ class RerunRecorder:
         if self._closed:
             return self.rrd_path
         self.flush(trace)
+        self._log_meta({**trace.meta, **self.meta})  # again: the runner adds status/phases at the end
         for ent, ch, color in (("world/path/tcp", "tcp_pos", [31, 119, 180]),
                                ("world/path/ref", "ref_pos", [20, 20, 20])):
             pts = trace[ch]
