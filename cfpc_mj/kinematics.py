@@ -56,7 +56,7 @@ class Kinematics:
         self.data = self.model.createData()
         self.q_lower = np.asarray(self.model.lowerPositionLimit, dtype=float)
         self.q_upper = np.asarray(self.model.upperPositionLimit, dtype=float)
-        self._jac = np.zeros((6, self.model.nv))
+        self._damp_eye = ik.damping**2 * np.eye(6)
 
     def _add_site_frame(self, mj: mujoco.MjModel, site: str, name: str) -> int:
         sid = mj.site(site).id
@@ -96,10 +96,13 @@ class Kinematics:
 
     def ik_step(self, q: np.ndarray, p_des: np.ndarray, R_des: np.ndarray) -> np.ndarray:
         """One damped least-squares step from q towards the TCP pose (p_des, R_des); returns new q."""
-        err = self.pose_error(q, p_des, R_des)
-        J = self.jacobian(q)
-        lam2 = self.ik.damping**2
-        dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), self.ik.gain * err)
+        # one kinematics pass gives both the pose and the Jacobian (this runs every control tick)
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacement(self.model, self.data, self.tcp_id)
+        oMf = self.data.oMf[self.tcp_id]
+        err = np.concatenate([p_des - oMf.translation, pin.log3(R_des @ oMf.rotation.T)])
+        J = pin.getFrameJacobian(self.model, self.data, self.tcp_id, pin.LOCAL_WORLD_ALIGNED)
+        dq = J.T @ np.linalg.solve(J @ J.T + self._damp_eye, self.ik.gain * err)
         step = np.max(np.abs(dq))
         if step > self.ik.max_step:
             dq *= self.ik.max_step / step

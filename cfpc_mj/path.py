@@ -63,4 +63,7 @@ def tool_rotation(surface: SurfaceGeometry, s: float) -> np.ndarray:
     """Tool orientation (world <- tool) normal to the surface at s: z into the surface, x along +s."""
     z = -surface.normal(s)
     x = surface.tangent(s)
-    return np.column_stack([x, np.cross(z, x), z])
+    y = np.array([z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]])  # z x x
+    R = np.empty((3, 3))
+    R[:, 0], R[:, 1], R[:, 2] = x, y, z
+    return R

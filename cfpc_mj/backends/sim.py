@@ -70,6 +70,9 @@ class SimBackend:
         self._noise = np.array([sc.noise_force] * 3 + [sc.noise_torque] * 3)
         self._quant = np.array([sc.quant_force] * 3 + [sc.quant_torque] * 3)
         self._bias = np.array([*sc.bias_force, *sc.bias_torque])
+        self._quant_mask = self._quant > 0
+        self._any_quant = bool(np.any(self._quant_mask))
+        self._quant_safe = np.where(self._quant > 0, self._quant, 1.0)
         self._rng = np.random.default_rng(scn.seed if seed is None else seed)
         self._lag: deque[np.ndarray] = deque(maxlen=sc.lag_ticks + 1)
         self._cf = np.zeros(6)
@@ -95,8 +98,9 @@ class SimBackend:
         d = self.data
         w = np.concatenate([d.sensordata[self._f_adr:self._f_adr + 3], d.sensordata[self._t_adr:self._t_adr + 3]])
         w = w + self._bias + self._noise * self._rng.standard_normal(6)
-        safe = np.where(self._quant > 0, self._quant, 1.0)
-        self._lag.append(np.where(self._quant > 0, np.round(w / safe) * safe, w))
+        if self._any_quant:
+            w = np.where(self._quant_mask, np.round(w / self._quant_safe) * self._quant_safe, w)
+        self._lag.append(w)
 
     def read(self) -> Reading:
         d = self.data
