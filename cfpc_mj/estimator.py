@@ -22,7 +22,7 @@ class ToolParams:
     Defaults are the shipped grinder (assets/ur5e/grinder.xml, body `tool`)."""
 
     mass: float = 1.35
-    com: tuple[float, float, float] = (0.0, 0.0, 0.0715)
+    com: tuple[float, float, float] = (0.00118338, 0.0, 0.07122988)
 
 
 class GravityCompensator:

@@ -48,7 +48,11 @@ class Kinematics:
 
     def __init__(self, xml: str | None = None, ik: IKParams = IKParams()) -> None:
         xml = xml or scene_model.robot_xml()
-        self.model = pin.buildModelFromMJCF(str(_cached_file(xml)))
+        full = pin.buildModelFromMJCF(str(_cached_file(xml)))
+        # The spindle's hinge does not move the TCP (the TCP sits on the non-spinning tool body):
+        # lock every joint that is not one of the arm's six.
+        locked = [full.getJointId(n) for n in full.names[1:] if n not in scene_model.JOINT_NAMES]
+        self.model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
         self.ik = ik
         mj = mujoco.MjModel.from_xml_string(xml)
         self.tcp_id = self._add_site_frame(mj, scene_model.TCP_SITE, "cfpc_tcp")

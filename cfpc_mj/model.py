@@ -33,6 +33,8 @@ TOOL_BODY = "grinder/tool"
 FORCE_SENSOR = "grinder/ft_force"
 TORQUE_SENSOR = "grinder/ft_torque"
 TOOL_GEOM = "grinder/disc_face"
+SPINDLE_JOINT = "grinder/spindle"
+SPINDLE_ACTUATOR = "grinder/spindle_motor"
 #: In the full scene the robot is attached under `ur5e/`: scene names are ROBOT_PREFIX + robot names.
 ROBOT_PREFIX = "ur5e/"
 
@@ -48,6 +50,10 @@ def _robot() -> mjcf.RootElement:
     arm = mjcf.from_path(str(assets_dir() / "ur5e.xml"))
     tool = mjcf.from_path(str(assets_dir() / "grinder.xml"))
     arm.find("site", "attachment_site").attach(tool)
+    # the arm's `home` key knows six joints; the tool adds the spindle (at rest in the key)
+    home = arm.find("key", "home")
+    home.qpos = [*HOME_Q, 0.0]
+    home.ctrl = [*HOME_Q, 0.0]
     return arm
 
 

@@ -13,7 +13,6 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .paths import scenarios_dir
-from .surfaces import SURFACE_KINDS
 
 PROFILE_NAMES = ("constant", "variable")
 
@@ -105,6 +104,12 @@ class SensorCfg(_Strict):
     lag_ticks: int = Field(1, ge=0, le=5, description="transport delay of the reading (control ticks)")
 
 
+class GrinderCfg(_Strict):
+    """The grinding spindle. spindle_rpm: disc speed (rev/min; 0 = not spinning)."""
+
+    spindle_rpm: float = Field(3000.0, ge=0, le=6000, description="rev/min")
+
+
 class SafetyCfg(_Strict):
     force_limit: float = Field(120.0, gt=0, description="|F| that stops the run (N)")
 
@@ -118,6 +123,7 @@ class Scenario(_Strict):
     path: PathCfg = PathCfg()
     timing: TimingCfg = TimingCfg()
     sensor: SensorCfg = SensorCfg()
+    grinder: GrinderCfg = GrinderCfg()
     safety: SafetyCfg = SafetyCfg()
     seed: int = 0
 

@@ -27,7 +27,7 @@ def _random_q(n, seed=1):
 def test_tcp_pose_matches_mujoco(kin, mj):
     m, d = mj
     for q in _random_q(20):
-        d.qpos[:] = q
+        d.qpos[:6] = q
         mujoco.mj_kinematics(m, d)
         p, R = kin.tcp_pose(q)
         assert np.abs(p - d.site(M.TCP_SITE).xpos).max() < 1e-9
@@ -38,13 +38,14 @@ def test_tcp_pose_matches_mujoco(kin, mj):
 
 def test_jacobian_matches_mj_jacsite(kin, mj):
     m, d = mj
-    jp, jr = np.zeros((3, 6)), np.zeros((3, 6))
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))  # nv = 7: the arm and the spindle
     for q in _random_q(10, seed=2):
-        d.qpos[:] = q
+        d.qpos[:6] = q
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_jacSite(m, d, jp, jr, m.site(M.TCP_SITE).id)
-        assert np.abs(kin.jacobian(q) - np.vstack([jp, jr])).max() < 1e-9
+        assert np.abs(kin.jacobian(q) - np.vstack([jp, jr])[:, :6]).max() < 1e-9
+        assert np.abs(jp[:, 6]).max() == 0.0  # the TCP is not on the spinning disc
 
 
 def test_jacobian_matches_finite_differences(kin):

@@ -29,15 +29,16 @@ def robot():
 @pytest.mark.parametrize("q, p_ref", REFERENCE_FK)
 def test_flange_matches_reference_fk(robot, q, p_ref):
     m, d = robot
-    d.qpos[:] = q
+    d.qpos[:6] = q
     mujoco.mj_kinematics(m, d)
     assert np.abs(d.site("attachment_site").xpos - p_ref).max() < 1.5e-3
 
 
 def test_joint_names_and_home(robot):
     m, d = robot
-    assert tuple(m.joint(i).name for i in range(m.njnt)) == M.JOINT_NAMES
-    assert m.key("home").qpos.tolist() == pytest.approx(list(M.HOME_Q))
+    assert tuple(m.joint(i).name for i in range(6)) == M.JOINT_NAMES
+    assert m.joint(6).name == M.SPINDLE_JOINT
+    assert m.key("home").qpos.tolist() == pytest.approx([*M.HOME_Q, 0.0])
     mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
     mujoco.mj_kinematics(m, d)
     R = d.site(M.TCP_SITE).xmat.reshape(3, 3)
@@ -65,9 +66,11 @@ def test_tool_inertia_matches_estimator_defaults(robot):
     from cfpc_mj.estimator import ToolParams
 
     m, d = robot
+    mujoco.mj_forward(m, d)
     b = m.body(M.TOOL_BODY).id
     assert m.body_subtreemass[b] == pytest.approx(ToolParams().mass)
-    assert m.body_ipos[b] == pytest.approx(np.array(ToolParams().com))
+    com_sensor = d.xmat[b].reshape(3, 3).T @ (d.subtree_com[b] - d.xpos[b])  # tool + disc, sensor frame
+    assert com_sensor == pytest.approx(np.array(ToolParams().com), abs=1e-7)
 
 
 def test_position_servos_hold_home_under_gravity():
@@ -76,5 +79,5 @@ def test_position_servos_hold_home_under_gravity():
     mujoco.mj_resetDataKeyframe(m, d, 0)
     for _ in range(2000):
         mujoco.mj_step(m, d)
-    assert np.abs(d.qpos - M.HOME_Q).max() < 2e-3  # rad; the tool's weight only
+    assert np.abs(d.qpos[:6] - M.HOME_Q).max() < 2e-3  # rad; the tool's weight only
     assert all(w.number == 0 for w in d.warning)

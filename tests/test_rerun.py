@@ -68,7 +68,7 @@ def test_values_and_static_content_read_back(logged):
     static = rrd_read.static_entities(path)
     for ent in ("meta", "world", "world/floor", "world/surface/surface", "world/path/ref",
                 "__properties/cfpc", "world/arm/base/geom0", "world/arm/upper_arm_link/geom1",
-                "world/tool/tool/disc_face"):
+                "world/tool/disc/disc_face"):
         assert ent in static, ent
     assert "controller.name" in static["__properties/cfpc"]
     assert rr.chunk.RrdReader(path).blueprints(), "the default blueprint is stored with the recording"

@@ -5,8 +5,8 @@ MuJoCo's force/torque sensor at the `ft_sensor` site (sensor frame), plus the se
 Friction: MuJoCo's soft friction cone chatters when a tool on a compliant arm slides (measured:
 4-9 N peak-to-peak on a 10 N contact at 5-20 mm/s, gone with a frictionless contact), so contacts are
 frictionless in the solver and the backend applies a regularised Coulomb force instead, each physics
-step: F_t = -mu F_n v_t / sqrt(|v_t|^2 + v_eps^2) at the contact point, on the tool and (opposite) on
-the workpiece, F_n from the previous step.
+step: F_t = -mu F_n v_t / sqrt(|v_t|^2 + v_eps^2) at the contact point, on the disc and (opposite) on
+the workpiece, F_n from the previous step, as Cartesian applied wrenches (which the F/T sensor sees).
 
 Ground truth `f_true`: the tool-workpiece contact force along the tool axis (N, compressive > 0).
 """
@@ -24,6 +24,7 @@ from ..surfaces import SurfaceGeometry
 from .base import Reading
 
 P = scene_model.ROBOT_PREFIX
+ARM_ACTUATORS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 #: Sliding speed (m/s) below which friction fades out linearly; keeps the explicit friction stable.
 FRICTION_V_EPS = 0.005
 
@@ -64,8 +65,12 @@ class SimBackend:
         self._t_adr = m.sensor(P + scene_model.TORQUE_SENSOR).adr[0]
         self._tool_geom = m.geom(P + scene_model.TOOL_GEOM).id
         self._tcp = m.site(P + scene_model.TCP_SITE).id
-        self._ctrl_lo = m.actuator_ctrlrange[:, 0].copy()
-        self._ctrl_hi = m.actuator_ctrlrange[:, 1].copy()
+        self._arm_act = np.array([m.actuator(P + a).id for a in ARM_ACTUATORS])
+        self._ctrl_lo = m.actuator_ctrlrange[self._arm_act, 0].copy()
+        self._ctrl_hi = m.actuator_ctrlrange[self._arm_act, 1].copy()
+        self._spindle_act = m.actuator(P + scene_model.SPINDLE_ACTUATOR).id
+        self._spindle_dof = m.joint(P + scene_model.SPINDLE_JOINT).dofadr[0]
+        self.spindle_speed = scn.grinder.spindle_rpm * 2 * np.pi / 60.0  # rad/s
         sc = scn.sensor
         self._noise = np.array([sc.noise_force] * 3 + [sc.noise_torque] * 3)
         self._quant = np.array([sc.quant_force] * 3 + [sc.quant_torque] * 3)
@@ -85,7 +90,10 @@ class SimBackend:
     def reset(self, q0: np.ndarray) -> Reading:
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self._qadr] = q0
-        self.data.ctrl[:] = q0
+        self.data.ctrl[self._arm_act] = q0
+        # the spindle is up to speed before the run starts, as on the cell
+        self.data.ctrl[self._spindle_act] = self.spindle_speed
+        self.data.qvel[self._spindle_dof] = self.spindle_speed
         mujoco.mj_forward(self.model, self.data)
         self._lag.clear()
         self._sample()
@@ -108,7 +116,7 @@ class SimBackend:
                        wrench=self._lag[0].copy(), f_true=self.contact_force())
 
     def command(self, q_target: np.ndarray) -> None:
-        np.clip(q_target, self._ctrl_lo, self._ctrl_hi, out=self.data.ctrl)
+        self.data.ctrl[self._arm_act] = np.clip(q_target, self._ctrl_lo, self._ctrl_hi)
 
     def step(self) -> None:
         for _ in range(self.n_sub):
@@ -119,7 +127,7 @@ class SimBackend:
     def _apply_friction(self) -> None:
         """Regularised Coulomb friction at the tool contact, into qfrc_applied (see module doc)."""
         d, m = self.data, self.model
-        d.qfrc_applied[:] = 0.0
+        d.xfrc_applied[:] = 0.0
         if self._mu <= 0.0:
             return
         for i in range(d.ncon):
@@ -137,8 +145,13 @@ class SimBackend:
             v = (self._jac_a - self._jac_b) @ d.qvel
             vt = v - (v @ n) * n
             f = -self._mu * fn * vt / np.sqrt(vt @ vt + FRICTION_V_EPS**2)
-            mujoco.mj_applyFT(m, d, f, np.zeros(3), c.pos, self._tool_body, d.qfrc_applied)
-            mujoco.mj_applyFT(m, d, -f, np.zeros(3), c.pos, m.geom_bodyid[other], d.qfrc_applied)
+            # xfrc_applied (a wrench at the body's centre of mass), not qfrc_applied: MuJoCo's force
+            # sensors see Cartesian applied wrenches, so the F/T sensor feels the friction
+            for body, force in ((self._tool_body, f), (m.geom_bodyid[other], -f)):
+                r = c.pos - d.xipos[body]
+                d.xfrc_applied[body, :3] += force
+                d.xfrc_applied[body, 3:] += (r[1] * force[2] - r[2] * force[1], r[2] * force[0] - r[0] * force[2],
+                                             r[0] * force[1] - r[1] * force[0])
 
     def close(self) -> None:
         pass
