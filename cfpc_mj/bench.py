@@ -62,7 +62,8 @@ class Case:
     @property
     def cell(self) -> str:
         """Cell key: surface/profile/controller[/param=value] (seeds are aggregated in a cell)."""
-        key = f"{self.surface}/{self.profile}/{self.controller}"
+        surf = Path(self.surface).stem if self.surface.endswith((".yaml", ".yml")) else self.surface
+        key = f"{surf}/{self.profile}/{self.controller}"
         return key if self.param is None else f"{key}/{self.param}={self.value:g}"
 
     @property
@@ -220,6 +221,16 @@ class RayUnavailable(RuntimeError):
     """--ray was given but the optional `ray` extra is not installed."""
 
 
+def _require_ray(address: str | None) -> None:
+    """Raise RayUnavailable early when a Ray address is given but ray is not importable."""
+    if address:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise RayUnavailable("--ray needs the optional Ray extra: pip install 'cfpc-bench[ray]' "
+                                 "(ray is not importable in this environment)") from None
+
+
 def _execute_ray(cases: Sequence[Case], address: str, record: Callable[[CaseResult], None]) -> None:
     try:
         import ray
@@ -271,9 +282,9 @@ def summarize(results: Iterable[CaseResult], meta: dict[str, Any] | None = None)
     value is NaN/None in every seed (e.g. never settled) has mean null."""
     names = _metric_names()
     cells: dict[str, dict[str, Any]] = {}
-    for r in results:
+    for r in sorted(results, key=lambda r: (r.case.cell, r.case.seed)):  # per-seed order, any run order
         c = r.case
-        cell = cells.setdefault(c.cell, {"surface": c.surface, "profile": c.profile,
+        cell = cells.setdefault(c.cell, {"surface": c.cell.split("/")[0], "profile": c.profile,
                                          "controller": c.controller, "param": c.param, "value": c.value,
                                          "seeds": [], "n": 0, "n_ok": 0, "failed": [], "wall_time": [],
                                          "_vals": {n: [] for n in names}})
@@ -402,12 +413,49 @@ def bench(cases: Sequence[Case], out: Path, jobs: int = 2, ray: str | None = Non
     if results_path.exists():
         results_path.unlink()
     t0 = time.perf_counter()
-    results = execute(cases, jobs=jobs, results_path=results_path, ray=ray, on_result=on_result)
+    try:
+        results = execute(cases, jobs=jobs, results_path=results_path, ray=ray, on_result=on_result)
+    except KeyboardInterrupt:  # summarise what finished (it is all in results.jsonl), then stop
+        done = load_results(results_path)
+        write_outputs(done, out, {"n_cases": len(cases), "n_done": len(done), "interrupted": True,
+                                  "jobs": jobs, "ray": ray})
+        raise
     wall = time.perf_counter() - t0
     meta = {"n_cases": len(cases), "jobs": jobs, "ray": ray, "wall_time_s": round(wall, 2),
             "n_failed": sum(r.status != "ok" for r in results),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git": _git_rev()}
     return write_outputs(results, out, meta)
+
+
+def load_results(path: Path) -> list[CaseResult]:
+    """CaseResults back from a results.jsonl (e.g. to re-summarise an interrupted matrix)."""
+    out = []
+    if not Path(path).exists():
+        return out
+    names = {f.name for f in fields(Case)}
+    for line in Path(path).read_text().splitlines():
+        if not line.strip():
+            continue
+        r = json.loads(line)
+        out.append(CaseResult(Case(**{k: v for k, v in r["case"].items() if k in names}), r["status"],
+                              r.get("reason", ""), r.get("metrics"), r.get("wall_time", 0.0),
+                              r.get("worker", 0)))
+    return out
+
+
+def _git_rev() -> str | None:
+    """HEAD of the source tree (with '+dirty' when it has changes), for provenance; None outside git."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
+                             text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "cfpc_mj", "scenarios"], cwd=root,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return rev + ("+dirty" if dirty else "")
 
 
 def sweep(param: str, values: Sequence[float], out: Path, surfaces: Sequence[str] = ("plane",),
@@ -549,14 +597,13 @@ def _progress_run(cases: Sequence[Case], run: Callable[[Callable[[CaseResult], N
 
 
 def _print_summary(summary: dict[str, Any], out: Path) -> None:
-    from rich.console import Console
     from rich.table import Table
 
-    con = Console()
+    con = _console()
     table = Table(title=f"benchmark ({summary['meta'].get('n_cases')} cases, "
                         f"{summary['meta'].get('wall_time_s')} s wall, jobs={summary['meta'].get('jobs')})")
     for col in ("cell", "ok/n", "overshoot N", "overshoot %", "settling s", "rmse N"):
-        table.add_column(col)
+        table.add_column(col, no_wrap=True)
     for key, c in summary["cells"].items():
         m = c["metrics"]
         table.add_row(key, f"{c['n_ok']}/{c['n']}", _fmt(m["overshoot_n"]), _fmt(m["overshoot_pct"]),
@@ -579,11 +626,13 @@ def bench_main(surfaces: Sequence[str] | None = None, controllers: Sequence[str]
                    controllers or DEFAULT_CONTROLLERS, seeds, duration)
     out = Path(out)
     try:
+        _require_ray(ray)
         summary = _progress_run(cases, lambda cb: bench(cases, out, jobs=jobs, ray=ray, on_result=cb))
     except RayUnavailable as exc:
         from rich.console import Console
+        from rich.markup import escape
 
-        Console(stderr=True).print(f"[red]{exc}[/red]")
+        Console(stderr=True).print(f"[red]{escape(str(exc))}[/red]")
         return 2
     _print_summary(summary, out)
     return 0 if summary["meta"]["n_failed"] == 0 else 1
@@ -604,11 +653,13 @@ def sweep_main(param: str, values: Sequence[float], surfaces: Sequence[str] | No
         return 2
     out = Path(out)
     try:
+        _require_ray(ray)
         summary = _progress_run(cases, lambda cb: bench(cases, out, jobs=jobs, ray=ray, on_result=cb))
     except RayUnavailable as exc:
         from rich.console import Console
+        from rich.markup import escape
 
-        Console(stderr=True).print(f"[red]{exc}[/red]")
+        Console(stderr=True).print(f"[red]{escape(str(exc))}[/red]")
         return 2
     _print_summary(summary, out)
     return 0 if summary["meta"]["n_failed"] == 0 else 1
@@ -617,10 +668,9 @@ def sweep_main(param: str, values: Sequence[float], surfaces: Sequence[str] | No
 def compare_main(baseline: str | Path, new: str | Path, tolerance: float = 0.10) -> int:
     """`cfpc-bench compare BASELINE NEW [--tolerance REL]`: print the side-by-side table and the
     failures; returns 0 (pass) or 1 (regression, missing cell, or CFPC overshoot gate broken)."""
-    from rich.console import Console
     from rich.table import Table
 
-    con = Console()
+    con = _console()
     try:
         ok, rows, msgs = compare(baseline, new, Tolerance(rel=tolerance))
     except (OSError, json.JSONDecodeError, KeyError) as exc:
@@ -628,7 +678,7 @@ def compare_main(baseline: str | Path, new: str | Path, tolerance: float = 0.10)
         return 1
     table = Table(title=f"compare {baseline} -> {new} (limit = old x {1 + tolerance:g} + floor)")
     for col in ("cell", "metric", "baseline", "new", "limit", "status"):
-        table.add_column(col)
+        table.add_column(col, no_wrap=True)
     colour = {"ok": "green", "improved": "cyan", "regressed": "red", "missing": "red"}
     for r in rows:
         table.add_row(r["cell"], r["metric"], _f3(r["old"]), _f3(r["new"]), _f3(r["limit"]),
@@ -638,6 +688,14 @@ def compare_main(baseline: str | Path, new: str | Path, tolerance: float = 0.10)
         con.print(f"[red]{m}[/red]" if m.startswith("FAIL") else m)
     con.print("[green]PASS[/green]" if ok else "[red]FAIL[/red]")
     return 0 if ok else 1
+
+
+def _console():
+    """A rich console; 140 columns when not a terminal (CI logs) so cell names are not cut."""
+    from rich.console import Console
+
+    con = Console()
+    return con if con.is_terminal else Console(width=140)
 
 
 def _f3(x: float) -> str:

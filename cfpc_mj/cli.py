@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from .bench import SWEEP_PARAMS, bench_main, compare_main, sweep_main
 from .controller import PRESETS, compose
 from .metrics import Metrics, compute_metrics
 from .scenario import PROFILE_NAMES, ScenarioError, builtin_names, load_scenario
@@ -167,6 +168,53 @@ def plot(
             _fail(f"no trace.npz in {d}")
     for p in plot_runs(run_dirs, out or run_dirs[0] / "figures"):
         console.print(str(p))
+
+@app.command()
+def bench(
+    surfaces: list[str] | None = typer.Option(None, "--surfaces",
+        help="scenario (repeat; default: plane slope curved stepped)"),
+    controllers: list[str] | None = typer.Option(None, "--controllers",
+        help="preset (repeat; default: hfpc cfpc)"),
+    profiles: list[str] | None = typer.Option(None, "--profiles",
+        help="profile (repeat; default: constant variable)"),
+    seeds: int = typer.Option(3, "--seeds", help="seeds 0..N-1 per cell"),
+    jobs: int = typer.Option(2, "--jobs", "-j", help="worker processes (1: in this process)"),
+    out: Path = typer.Option(Path("runs/bench"), "--out", help="folder for summary.json/.md, plots"),
+    ray: str | None = typer.Option(None, "--ray", help="Ray address (auto, ray://host:10001, local)"),
+    duration: float | None = typer.Option(None, "--duration",
+        help="simulated s per case (default: the scenario's)"),
+) -> None:
+    """Run the benchmark matrix in parallel; write summary.json, summary.md and comparison.png."""
+    raise typer.Exit(bench_main(surfaces, controllers, profiles, seeds, jobs, out, ray, duration))
+
+
+@app.command()
+def compare(
+    baseline: Path = typer.Argument(..., help="baseline summary.json (benchmarks/baseline.json)"),
+    new: Path = typer.Argument(..., help="new summary.json"),
+    tolerance: float = typer.Option(0.10, "--tolerance", help="relative; limit = old*(1+tol) + floor"),
+) -> None:
+    """Gate NEW against BASELINE; exit 1 on a regression, a missing cell or CFPC losing on overshoot."""
+    raise typer.Exit(compare_main(baseline, new, tolerance))
+
+
+@app.command()
+def sweep(
+    param: str = typer.Argument(..., help=f"one of: {', '.join(SWEEP_PARAMS)}"),
+    values: list[float] = typer.Argument(..., help="values to sweep"),
+    surfaces: list[str] | None = typer.Option(None, "--surfaces", help="scenario (repeat; default: plane)"),
+    controllers: list[str] | None = typer.Option(None, "--controllers",
+        help="preset (repeat; default: hfpc cfpc)"),
+    profiles: list[str] | None = typer.Option(None, "--profiles", help="profile (repeat; default: constant)"),
+    seeds: int = typer.Option(1, "--seeds"),
+    jobs: int = typer.Option(2, "--jobs", "-j"),
+    out: Path = typer.Option(Path("runs/sweep"), "--out"),
+    ray: str | None = typer.Option(None, "--ray", help="Ray address"),
+    duration: float | None = typer.Option(None, "--duration", help="simulated s per case"),
+) -> None:
+    """Sweep one parameter over values (same pool / Ray as bench)."""
+    raise typer.Exit(sweep_main(param, values, surfaces, controllers, profiles, seeds, jobs, out,
+                                ray, duration))
 
 
 def main() -> None:
