@@ -217,6 +217,19 @@ def sweep(
                                 ray, duration))
 
 
+
+@app.command()
+def report(
+    out: Path = typer.Option(Path("report"), "--out", "-o", help="folder for report.md, fig/ and runs/"),
+    jobs: int = typer.Option(2, "--jobs", "-j", min=1, help="worker processes"),
+    quick: bool = typer.Option(False, "--quick", help="shrink every sweep (smoke test, < 1 min)"),
+) -> None:
+    """Reproduce the paper's evaluation: Markdown report with PNG figures and a claims table."""
+    from .report import report_main
+
+    raise typer.Exit(report_main(out, jobs, quick))
+
+
 def main() -> None:
     app()
 

@@ -105,9 +105,13 @@ class SensorCfg(_Strict):
 
 
 class GrinderCfg(_Strict):
-    """The grinding spindle. spindle_rpm: disc speed (rev/min; 0 = not spinning)."""
+    """The grinding spindle and the material-removal model (cfpc_mj/grinding.py)."""
 
-    spindle_rpm: float = Field(3000.0, ge=0, le=6000, description="rev/min")
+    spindle_rpm: float = Field(3000.0, ge=0, le=6000, description="disc speed (rev/min; 0 = not spinning)")
+    preston_k: float = Field(5.0e-12, ge=0, le=1e-9, description="Preston coefficient k_p (1/Pa)")
+    contact_radius: float = Field(0.0087, gt=0, le=0.1,
+                                  description="distance of the contact from the spin axis (m); the shipped disc: "
+                                              "50 mm cap x sin(10 deg) inclination")
 
 
 class SafetyCfg(_Strict):

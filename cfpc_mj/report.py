@@ -1,0 +1,810 @@
+"""`cfpc-bench report`: the paper's evaluation reproduced end to end, as Markdown with PNG figures.
+
+Sections of `report.md` (everything is computed by this module from fresh simulation runs):
+  1. Simulations on plane, slope, curved and stepped surfaces with the variable force profile
+     (Figures 4-6 style, via viz.plots.plot_runs).
+  2. Constant and variable force tracking: HFPC (careful baseline, bumpless), CFPC and the naive HFPC
+     baseline (force law running from t = 0 around the nominal surface), clearly labelled.
+  3. Grinding at 10 N (plane, constant profile) through the removal model of grinding.py: Ra before,
+     after HFPC and after CFPC, against the paper's 0.49 / 0.059 / 0.031 um.
+  4. Stability map of the adaptive impedance law: beta swept as multiples of the eq. 33 bound for a
+     few k_e; each run classified stable / unstable from its trace; measured vs predicted.
+  5. Ablation: binary vs weighted selection x fixed vs adaptive impedance.
+  6. Sensitivity of CFPC to f_lim, lam, k_e (two orders of magnitude), surface offset, sensor noise and
+     control rate: where does "no overshoot" (< 2% on the true force) stop holding.
+  7. The paper's claims, our numbers, holds or not.
+
+Runs go through a spawn process pool (`jobs` workers); each run is a `Job` (a picklable description)
+built from a built-in scenario with dotted-path overrides. Units: N, m, s, Hz; overshoot in % of the
+desired force at contact, on the TRUE contact force smoothed over 20 ms (metrics.py).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SURFACES = ("plane", "slope", "curved", "stepped")
+PAPER_RA = {"before": 0.49, "hfpc": 0.059, "cfpc": 0.031}  #: um, the paper's grinding result
+NO_OVERSHOOT_PCT = 2.0  #: the "no overshoot" criterion on the true force (%)
+OSC_THRESHOLD = 0.2  #: stability map: peak-to-peak of the true force over the last 1 s > this x f_d
+CONTROLLER_LABELS = {"hfpc": "HFPC (careful: bumpless, debounced)", "cfpc": "CFPC",
+                     "hfpc-naive": "HFPC-naive (baseline: force law from t = 0)"}
+
+
+# -- jobs --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Job:
+    """One closed-loop run. surface: built-in scenario name; profile: 'constant' | 'variable';
+    controller: preset name; seed: sensor-noise seed (also the plate's roughness seed when grinding);
+    scenario: dotted-path overrides, e.g. (("surface.k_e", 1e5), ("timing.duration", 5.0));
+    selection / force_law / ctrl: controller.compose arguments (ablations, swept scalars);
+    save: write the trace to runs_dir/key; grind: run the removal model on the trace."""
+
+    key: str
+    surface: str
+    profile: str
+    controller: str
+    seed: int = 0
+    scenario: tuple[tuple[str, float], ...] = ()
+    selection: str | None = None
+    force_law: str | None = None
+    ctrl: tuple[tuple[str, float], ...] = ()
+    save: bool = False
+    grind: bool = False
+
+
+@dataclass
+class JobResult:
+    """What a job produced: status/reason of the run, metrics (dict), trace features (`feat`: s_jump,
+    osc_pp_last, f_d_last; see `_features`), grinding summary and profiles (or None), wall time (s)."""
+
+    job: Job
+    status: str
+    reason: str = ""
+    metrics: dict[str, Any] = field(default_factory=dict)
+    feat: dict[str, float] = field(default_factory=dict)
+    grinding: dict[str, Any] | None = None
+    ctrl_params: dict[str, Any] = field(default_factory=dict)
+    wall: float = 0.0
+
+
+def _set_path(d: dict, dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    for k in keys[:-1]:
+        d = d[k]
+    d[keys[-1]] = value
+
+
+def build_scenario(job: Job):
+    """The job's scenario: the built-in one with seed and dotted overrides applied (validated)."""
+    from .scenario import load_scenario
+
+    scn = load_scenario(job.surface)
+    d = scn.model_dump()
+    d["seed"] = int(job.seed)
+    for path, value in job.scenario:
+        _set_path(d, path, value)
+    return type(scn).model_validate(d)
+
+
+def build_controller(job: Job, scn):
+    """The job's controller: preset (nominal stiffness from the scenario), then compose overrides."""
+    from .controller import compose
+    from .runner import default_controller
+
+    base = default_controller(scn, job.controller)
+    if job.selection or job.force_law or job.ctrl:
+        return compose(base, selection=job.selection, force_law=job.force_law, **dict(job.ctrl))
+    return base
+
+
+def _smooth(x: np.ndarray, n: int) -> np.ndarray:
+    if n <= 1 or len(x) < n:
+        return x
+    return np.convolve(x, np.ones(n) / n, mode="same")
+
+
+def _features(trace) -> dict[str, float]:
+    """Trace features the report needs beyond metrics.py.
+
+    s_jump: largest per-tick change of the force-axis selection weight after contact (1 = a hard
+    switch); osc_pp_last: peak-to-peak of the true force (20 ms smoothed, N) over the last 1 s before
+    the traverse (or the trace's end); f_d_last: desired force there (N); t_detect: when the contact
+    detector latched (s, NaN if never); t_touch: first true force > 1 N (s, NaN if never);
+    false_contact: 1 if the detector latched more than 50 ms before the tool touched (noise or the
+    sensor's inertial transient in free space), else 0."""
+    t = trace["t"]
+    nan = float("nan")
+    if len(t) < 3:
+        return {"s_jump": nan, "osc_pp_last": nan, "f_d_last": nan, "t_detect": nan, "t_touch": nan,
+                "false_contact": 0.0}
+    dt = float(np.median(np.diff(t)))
+    f = _smooth(np.nan_to_num(trace["f_true"]), max(1, int(round(0.02 / dt))))
+    s_w = trace["s_w"][:, 2]
+    ds = np.abs(np.diff(s_w))
+    s_jump = float(np.nanmax(ds)) if np.any(np.isfinite(ds)) else float("nan")
+    t_tr = trace.meta.get("t_traverse_start", float("nan"))
+    t_end = t_tr if (t_tr is not None and np.isfinite(t_tr) and t_tr <= t[-1]) else t[-1]
+    win = (t >= t_end - 1.0) & (t < t_end)
+    on = np.nonzero(f > 1.0)[0]
+    if len(on):
+        win &= t >= t[on[0]]
+    osc = float(np.ptp(f[win])) if np.count_nonzero(win) > 1 else float("nan")
+    f_d_last = float(np.nanmean(trace["f_des"][win])) if np.any(win) else nan
+    det = np.nonzero(np.nan_to_num(trace["contact"]) > 0.5)[0]
+    t_detect = float(t[det[0]]) if len(det) else nan
+    t_touch = float(t[on[0]]) if len(on) else nan
+    false_contact = len(det) > 0 and (not len(on) or t_detect < t_touch - 0.05)
+    return {"s_jump": s_jump, "osc_pp_last": osc, "f_d_last": f_d_last, "t_detect": t_detect,
+            "t_touch": t_touch, "false_contact": float(false_contact)}
+
+
+def run_job(job: Job, runs_dir: str | None = None) -> JobResult:
+    """Run one job from scratch; never raises (a crash becomes status 'failed' with its reason)."""
+    t0 = time.perf_counter()
+    try:
+        from .grinding import grind
+        from .metrics import compute_metrics
+        from .runner import run
+
+        scn = build_scenario(job)
+        ctrl = build_controller(job, scn)
+        res = run(scn, ctrl, job.profile)
+        m = compute_metrics(res.trace, res.status)
+        out = JobResult(job, res.status, res.reason, asdict(m), _features(res.trace),
+                        ctrl_params=ctrl.to_dict())
+        if job.grind:
+            g = grind(res.trace, seed=job.seed)
+            step = 10  # the form-level depth is smooth over 2.5 mm: 100 um samples are plenty
+            mid = 0.5 * (g.eval_range[0] + g.eval_range[1])
+            ex = np.abs(g.s - mid) <= 1.0e-3  # 2 mm excerpt of the profile, full resolution
+            out.grinding = {**g.summary(), "s": g.s[::step], "depth": g.depth[::step],
+                            "s_ex": g.s[ex], "z0_ex": g.z_initial[ex], "z_ex": g.z_final[ex]}
+        if job.save and runs_dir:
+            res.trace.save(Path(runs_dir) / job.key)
+        out.wall = time.perf_counter() - t0
+        return out
+    except Exception as exc:  # noqa: BLE001 - any crash is a failed job, the report goes on
+        return JobResult(job, "failed", f"{type(exc).__name__}: {exc}", wall=time.perf_counter() - t0)
+
+
+def _worker_init() -> None:
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    from . import grinding, metrics, runner  # noqa: F401  - heavy imports once per worker
+
+
+def run_jobs(jobs_list: Sequence[Job], jobs: int = 2, runs_dir: Path | None = None,
+             progress: Callable[[int, int, JobResult], None] | None = None) -> dict[str, JobResult]:
+    """Run all jobs (spawn pool of `jobs` workers; in-process when jobs <= 1); results by key."""
+    rd = str(runs_dir) if runs_dir else None
+    done: dict[str, JobResult] = {}
+    total = len(jobs_list)
+
+    def record(r: JobResult) -> None:
+        done[r.job.key] = r
+        if progress:
+            progress(len(done), total, r)
+
+    if jobs <= 1:
+        for j in jobs_list:
+            record(run_job(j, rd))
+        return done
+    try:  # write the kinematics' cached robot XML once here so that workers never race on it
+        from . import model as scene_model
+        from .kinematics import _cached_file
+
+        _cached_file(scene_model.robot_xml())
+    except Exception:  # noqa: BLE001 - only an optimisation; workers write it themselves otherwise
+        pass
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    import multiprocessing as mp
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
+                             initializer=_worker_init) as pool:
+        pending = {pool.submit(run_job, j, rd): j for j in jobs_list}
+        while pending:
+            fin, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in fin:
+                j = pending.pop(fut)
+                try:
+                    r = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a dead worker
+                    r = JobResult(j, "failed", f"worker died: {type(exc).__name__}: {exc}")
+                record(r)
+    return done
+
+
+# -- the plan ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Plan:
+    """What the report runs. Durations in simulated s; seeds: grinding seeds (paired per controller)."""
+
+    surfaces: tuple[str, ...] = SURFACES
+    duration: float | None = None  # None: the scenario's (11 s)
+    s_end: float | None = None  # None: the scenario's traverse end (m); shorter keeps a short run's pass whole
+    short: float = 5.0  # engagement-only runs (stability, sensitivity)
+    grind_seeds: tuple[int, ...] = (0, 1, 2)
+    stab_k_e: tuple[float, ...] = (5.0e3, 2.0e4, 1.0e5)
+    stab_mult: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2, 0.4, 1.0, 1.5)
+    ablation_surfaces: tuple[str, ...] = SURFACES
+    sens: dict[str, tuple[float, ...]] = field(default_factory=lambda: {
+        "f_lim": (2.5, 5.0, 10.0, 15.0, 20.0),
+        "lam": (0.3, 1.0, 3.0, 10.0),
+        "k_e": (2.0e3, 5.0e3, 2.0e4, 1.0e5, 2.0e5),
+        "offset": (-0.008, -0.004, 0.0, 0.004, 0.008),
+        "noise": (0.0, 0.2, 0.5, 1.0),
+        "control_rate": (125.0, 500.0),
+        "approach_speed": (0.005, 0.01, 0.02, 0.03, 0.05),
+    })
+
+    @classmethod
+    def quick(cls) -> Plan:
+        """Every sweep shrunk: plane only, short runs, two points per axis (a smoke test, < 60 s)."""
+        return cls(surfaces=("plane",), duration=6.0, s_end=-0.03, short=4.5, grind_seeds=(0,), stab_k_e=(2.0e4,),
+                   stab_mult=(0.2, 1.5), ablation_surfaces=("plane",),
+                   sens={"f_lim": (5.0, 20.0), "k_e": (5.0e3, 1.0e5), "control_rate": (125.0, 500.0)})
+
+
+def _dur(d: float | None, s_end: float | None = None) -> tuple[tuple[str, float], ...]:
+    return (() if d is None else (("timing.duration", d),)) + (() if s_end is None else (("path.s_end", s_end),))
+
+
+def _sens_job(param: str, value: float, ctrl: str, short: float) -> Job:
+    """A sensitivity run on the plane (constant 10 N): one parameter changed from the scenario's."""
+    key = f"sens/{param}={value:g}/{ctrl}"
+    scen: list[tuple[str, float]] = []
+    cpar: tuple[tuple[str, float], ...] = ()
+    offset, speed = -0.004, 0.01  # plane.yaml's; contact comes at (start_height - offset) / speed
+    if param in ("f_lim", "lam"):
+        cpar = ((param, value),)
+    elif param == "k_e":
+        scen.append(("surface.k_e", value))
+    elif param == "offset":
+        scen.append(("surface.offset", value))
+        offset = value
+    elif param == "noise":  # torque noise scaled in proportion to the force noise
+        scen += [("sensor.noise_force", value), ("sensor.noise_torque", 0.005 * value / 0.2)]
+    elif param == "control_rate":
+        scen.append(("timing.control_rate", value))
+    elif param == "approach_speed":
+        scen.append(("path.approach_speed", value))
+        speed = value
+    elif param == "rate125_slow":  # the study's advice: at 125 Hz approach at 7.5 mm/s
+        scen += [("timing.control_rate", 125.0), ("path.approach_speed", value)]
+        speed = value
+    # engagement only: until shortly after the traverse starts (1.5 s dwell), never shorter than `short`
+    duration = max(short, (0.02 - offset) / speed + 1.5 + 0.8)
+    return Job(key, "plane", "constant", ctrl, 0, (("timing.duration", round(duration, 3)), *scen), ctrl=cpar)
+
+
+def plan_jobs(plan: Plan) -> list[Job]:
+    """Every job of the report (keys are unique; the longest first keeps the pool busy)."""
+    jobs: list[Job] = []
+    for surf in plan.surfaces:
+        for prof in ("constant", "variable"):
+            for c in ("hfpc", "cfpc", "hfpc-naive"):
+                jobs.append(Job(f"track/{surf}/{prof}/{c}", surf, prof, c, 0, _dur(plan.duration, plan.s_end),
+                                save=(prof == "variable" and c != "hfpc-naive"),
+                                grind=(surf == "plane" and prof == "constant")))
+    for seed in plan.grind_seeds:
+        if seed == 0 and "plane" in plan.surfaces:
+            continue  # seed 0 is the tracking run above
+        for c in ("hfpc", "cfpc"):
+            jobs.append(Job(f"grind/seed{seed}/{c}", "plane", "constant", c, seed, _dur(plan.duration, plan.s_end),
+                            grind=True))
+    for surf in plan.ablation_surfaces:
+        for sel in ("binary", "weighted"):
+            for law in ("impedance", "adaptive"):
+                jobs.append(Job(f"abl/{surf}/{sel}+{law}", surf, "constant", "cfpc", 0, _dur(plan.duration),
+                                selection=sel, force_law=law))
+    for k_e in plan.stab_k_e:
+        for mult in plan.stab_mult:
+            # the law alone after contact (binary selection, CFPC's m, b, k); a longer dwell to watch it
+            jobs.append(Job(f"stab/k_e={k_e:g}/x{mult:g}", "plane", "constant", "cfpc", 0,
+                            (("timing.duration", plan.short + 1.0), ("surface.k_e", k_e),
+                             ("path.dwell", 2.5)), selection="binary", ctrl=(("beta_mult", mult),)))
+    for param, values in plan.sens.items():
+        ctrls = ("cfpc",) if param in ("f_lim", "lam") else ("cfpc", "hfpc")
+        for v in values:
+            for c in ctrls:
+                jobs.append(_sens_job(param, v, c, plan.short))
+    if "control_rate" in plan.sens:
+        for c in ("cfpc", "hfpc"):
+            jobs.append(_sens_job("rate125_slow", 0.0075, c, plan.short + 1.0))
+    return jobs
+
+
+def _resolve_beta(jobs: list[Job]) -> list[Job]:
+    """Turn the stability jobs' beta multiples into beta values with eq. 33 for their k_e and rate."""
+    from .impedance import beta_max
+
+    out = []
+    for j in jobs:
+        d = dict(j.ctrl)
+        if "beta_mult" in d:
+            scn = build_scenario(j)
+            base = build_controller(Job(j.key, j.surface, j.profile, j.controller, j.seed, j.scenario), scn)
+            imp = base.impedance
+            bmax = beta_max(imp.m, imp.b, imp.k, scn.surface.k_e, 1.0 / scn.timing.control_rate)
+            d = {"beta": d.pop("beta_mult") * bmax}
+            j = Job(j.key, j.surface, j.profile, j.controller, j.seed, j.scenario, j.selection, j.force_law,
+                    tuple(d.items()), j.save, j.grind)
+        out.append(j)
+    return out
+
+
+# -- formatting --------------------------------------------------------------------------------------
+def _f(x: Any, digits: int = 2) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
+
+
+def _cell(x: float, digits: int) -> str:
+    """A number with `digits` decimals (0: an integer), 'n/a' when undefined."""
+    if not math.isfinite(x):
+        return "n/a"
+    return str(int(x)) if digits == 0 else f"{x:.{digits}f}"
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _m(r: JobResult | None, key: str) -> float:
+    if r is None or not r.metrics:
+        return float("nan")
+    v = r.metrics.get(key)
+    return float("nan") if v is None else float(v)
+
+
+def _status(r: JobResult | None) -> str:
+    if r is None:
+        return "missing"
+    txt = r.status if not r.reason else f"{r.status} ({r.reason[:60]})"
+    if r.feat.get("false_contact"):
+        touch = r.feat.get("t_touch", float("nan"))
+        txt += (f"; false contact detection at {r.feat['t_detect']:.2f} s, true contact "
+                + (f"at {touch:.2f} s" if math.isfinite(touch) else "never"))
+    return txt
+
+
+def _no_overshoot(r: JobResult | None) -> bool:
+    return (r is not None and r.status == "ok" and not r.feat.get("false_contact")
+            and _m(r, "overshoot_pct") < NO_OVERSHOOT_PCT)
+
+
+def _unstable(r: JobResult) -> bool:
+    """Stability map's classification: the run stopped unstable/failed, lost contact, or the true force
+    oscillates more than OSC_THRESHOLD x f_d peak-to-peak over the last second of the dwell."""
+    if r.status != "ok":
+        return True
+    if _m(r, "contact_losses") > 0:
+        return True
+    osc, fd = r.feat.get("osc_pp_last", float("nan")), r.feat.get("f_d_last", float("nan"))
+    return not math.isfinite(osc) or osc > OSC_THRESHOLD * max(fd, 1.0)
+
+
+# -- sections ----------------------------------------------------------------------------------------
+def _sec_simulations(res: dict[str, JobResult], plan: Plan, out: Path) -> str:
+    from .viz.plots import plot_runs
+
+    lines = ["## 1. Simulations with the variable force profile (Figures 4-6 style)", "",
+             "Each surface, HFPC (careful baseline) and CFPC, variable desired force. Figures: force "
+             "tracking (measured, filtered force f_meas and f_des), position tracking, selection weight "
+             "and adaptive terms (plot_runs).", ""]
+    for surf in plan.surfaces:
+        dirs = [out / "runs" / f"track/{surf}/variable/{c}" for c in ("hfpc", "cfpc")]
+        dirs = [d for d in dirs if (d / "trace.npz").exists()]
+        if not dirs:
+            lines.append(f"- {surf}: no saved runs")
+            continue
+        figs = plot_runs(dirs, out / "fig" / surf)
+        lines.append(f"### {surf}")
+        lines.append("")
+        lines += [f"![{surf} {p.stem}](fig/{surf}/{p.name})" for p in figs]
+        lines.append("")
+    return "\n".join(lines)
+
+
+TRACK_COLS = (("overshoot_pct", "overshoot % (true)", 2), ("overshoot_measured_pct", "overshoot % (F/T)", 2),
+              ("peak_force_n", "peak N", 1), ("settling_time", "settling s", 2),
+              ("steady_state_error", "sse N", 3), ("rmse_traverse", "RMSE traverse N", 3),
+              ("max_abs_error_traverse", "max err traverse N", 2), ("contact_losses", "losses", 0))
+
+
+def _sec_tracking(res: dict[str, JobResult], plan: Plan) -> str:
+    lines = ["## 2. Constant and variable force tracking", "",
+             "Overshoot on the true contact force (20 ms moving average) in the engagement window "
+             "(first contact to traverse start), in % of the desired force at contact; the F/T-based "
+             "figure beside it. `hfpc-naive` is the naive baseline (force law running from t = 0 around "
+             "the nominal surface), shown for reference, not as the comparison. Seed 0.", ""]
+    for prof in ("constant", "variable"):
+        rows = []
+        for surf in plan.surfaces:
+            for c in ("hfpc", "cfpc", "hfpc-naive"):
+                r = res.get(f"track/{surf}/{prof}/{c}")
+                rows.append([surf, CONTROLLER_LABELS[c]] + [_cell(_m(r, k), d) for k, _, d in TRACK_COLS]
+                            + [_status(r)])
+        lines += [f"### {prof} profile", "", _table(["surface", "controller"] + [h for _, h, _ in TRACK_COLS]
+                                                    + ["status"], rows), ""]
+    return "\n".join(lines)
+
+
+def _grind_rows(res: dict[str, JobResult], plan: Plan) -> dict[str, list[dict[str, Any]]]:
+    by: dict[str, list[dict[str, Any]]] = {"hfpc": [], "cfpc": [], "hfpc-naive": []}
+    for c in by:
+        for seed in plan.grind_seeds:
+            key = f"track/plane/constant/{c}" if seed == 0 else f"grind/seed{seed}/{c}"
+            r = res.get(key)
+            if r is not None and r.grinding is not None:
+                by[c].append({**r.grinding, "status": r.status, "seed": seed})
+    return by
+
+
+def _mean(vals: Sequence[float]) -> float:
+    v = [x for x in vals if math.isfinite(x)]
+    return float(np.mean(v)) if v else float("nan")
+
+
+def _sec_grinding(res: dict[str, JobResult], plan: Plan, out: Path) -> tuple[str, dict[str, float]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by = _grind_rows(res, plan)
+    from .grinding import GrindingParams
+    from .scenario import load_scenario
+
+    gp = GrindingParams.from_scenario(load_scenario("plane").model_dump())
+    rows = []
+    for c, recs in by.items():
+        for g in recs:
+            rows.append([CONTROLLER_LABELS[c], str(g["seed"]), g["status"], _f(g["ra_before"], 3),
+                         _f(g["ra_after"], 4), _f(g["removed_mean"], 3), _f(g["removed_std"], 3),
+                         _f(g["removed_min"], 3), _f(g["removed_max"], 3), _f(g["depth_variation"], 3),
+                         _f(g["entry_dimple_depth"], 1)])
+    summary = {"ra_before": _mean([g["ra_before"] for g in by["cfpc"] + by["hfpc"]]),
+               "ra_hfpc": _mean([g["ra_after"] for g in by["hfpc"]]),
+               "ra_cfpc": _mean([g["ra_after"] for g in by["cfpc"]]),
+               "dv_hfpc": _mean([g["depth_variation"] for g in by["hfpc"]]),
+               "dv_cfpc": _mean([g["depth_variation"] for g in by["cfpc"]]),
+               "dimple_hfpc": _mean([g["entry_dimple_depth"] for g in by["hfpc"]]),
+               "dimple_cfpc": _mean([g["entry_dimple_depth"] for g in by["cfpc"]])}
+    fig, axes = plt.subplots(2, 1, figsize=(8.0, 6.5))
+    for i, c in enumerate(("hfpc", "cfpc")):
+        if not by[c]:
+            continue
+        g = by[c][0]
+        axes[0].plot(np.asarray(g["s"]) * 1e3, np.asarray(g["depth"]) * 1e6, color=f"C{i}",
+                     ls="-" if i == 0 else "--", label=f"{c.upper()} seed {g['seed']}")
+        if i == 0:
+            axes[1].plot((np.asarray(g["s_ex"]) - g["s_ex"][0]) * 1e3, np.asarray(g["z0_ex"]) * 1e6, "k-",
+                         lw=0.8, alpha=0.6, label="initial")
+        axes[1].plot((np.asarray(g["s_ex"]) - g["s_ex"][0]) * 1e3, np.asarray(g["z_ex"]) * 1e6,
+                     color=f"C{i}", ls="-" if i == 0 else "--", lw=1.0, label=f"after {c.upper()}")
+    if by["cfpc"]:
+        e0, e1 = by["cfpc"][0]["eval_s0"], by["cfpc"][0]["eval_s1"]
+        for x in (e0, e1):
+            axes[0].axvline(x * 1e3, color="grey", ls=":", lw=1)
+    axes[0].set(xlabel="path coordinate s (mm)", ylabel="removed depth, form level (um)",
+                title="Grinding model: removed depth along the path (dotted: evaluation region)")
+    axes[0].set_yscale("symlog", linthresh=2.0)
+    axes[1].set(xlabel="s within a 2 mm excerpt mid-path (mm)", ylabel="profile height (um)",
+                title="Profile before and after (same plate seed)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    (out / "fig").mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "fig" / "grinding.png", dpi=120)
+    plt.close(fig)
+    lines = ["## 3. Grinding at 10 N (removal model)", "",
+             "Plane, constant 10 N profile, one pass; removal computed from each run's true contact force by "
+             "grinding.py (Preston's law on a rigid flat patch over a Winkler layer; a model, not a "
+             f"measurement). Parameters: k_p {gp.k_p:g} 1/Pa, {gp.spindle_rpm:g} rpm at r_eff "
+             f"{gp.r_eff * 1e3:g} mm ({gp.surface_speed:.2f} m/s), patch {gp.patch_len * 1e3:g} x "
+             f"{gp.patch_width * 1e3:g} mm, k_winkler {gp.k_winkler:g} Pa/m, dx {gp.dx * 1e6:g} um, "
+             f"Ra cutoff {gp.ra_cutoff * 1e3:g} mm, initial Ra {gp.ra_initial * 1e6:g} um (seeded). Depths "
+             "and Ra over the evaluation region (clear of the dwell's entry dimple); the entry dimple is "
+             "the deepest cut, at the dwell point.", "",
+             _table(["controller", "seed", "status", "Ra before um", "Ra after um", "depth mean um",
+                     "depth std um", "depth min um", "depth max um", "depth variation um", "entry dimple um"],
+                    rows), "",
+             _table(["", "Ra before um", "Ra after HFPC um", "Ra after CFPC um"],
+                    [["paper (measured, Q235)", _f(PAPER_RA["before"], 3), _f(PAPER_RA["hfpc"], 3),
+                      _f(PAPER_RA["cfpc"], 3)],
+                     ["this model (mean over seeds)", _f(summary["ra_before"], 3), _f(summary["ra_hfpc"], 4),
+                      _f(summary["ra_cfpc"], 4)]]), "",
+             "The absolute Ra after the pass is set by the model's parameters (k_p x k_winkler x surface "
+             "speed x time under the patch), which were chosen, not fitted; only the HFPC/CFPC comparison "
+             "on the same plate is meaningful.", "", "![grinding](fig/grinding.png)", ""]
+    return "\n".join(lines), summary
+
+
+def _sec_stability(res: dict[str, JobResult], plan: Plan, out: Path) -> tuple[str, dict[str, Any]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .impedance import beta_max
+
+    rows, pts = [], []
+    onset: dict[float, float] = {}
+    imp_first = None
+    for k_e in plan.stab_k_e:
+        for mult in plan.stab_mult:
+            r = res.get(f"stab/k_e={k_e:g}/x{mult:g}")
+            if r is None:
+                continue
+            beta = float(dict(r.job.ctrl).get("beta", float("nan")))
+            uns = _unstable(r)
+            imp_first = imp_first or r.ctrl_params.get("impedance")
+            pts.append((k_e, beta, mult, uns))
+            if uns and k_e not in onset:
+                onset[k_e] = mult
+            rows.append([f"{k_e:g}", f"{mult:g}", _f(beta, 4), "unstable" if uns else "stable",
+                         _f(r.feat.get("osc_pp_last", float("nan")), 2), _f(_m(r, "overshoot_pct"), 1),
+                         _f(_m(r, "contact_losses"), 0), _status(r)])
+    fig, ax = plt.subplots(figsize=(8.0, 4.5))
+    if imp_first:
+        ks = np.geomspace(min(plan.stab_k_e) / 2, max(plan.stab_k_e) * 2, 100)
+        bound = [beta_max(imp_first["m"], imp_first["b"], imp_first["k"], k, 1 / 500.0) for k in ks]
+        ax.plot(ks, bound, "k-", label="eq. 33 bound (500 Hz)")
+    for uns in (False, True):
+        sel = [(k, b) for k, b, _, u in pts if u == uns]
+        if sel:
+            ax.plot(*zip(*sel, strict=True), "rx" if uns else "go", ms=8,
+                    label="unstable / oscillating (measured)" if uns else "stable (measured)")
+    ax.set(xscale="log", yscale="log", xlabel="k_e (N/m)", ylabel="beta",
+           title="Adaptive impedance: beta vs the eq. 33 bound")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    (out / "fig").mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "fig" / "stability.png", dpi=120)
+    plt.close(fig)
+    onset_rows = [[f"{k:g}", f"{onset[k]:g}" if k in onset else f"> {max(plan.stab_mult):g}"]
+                  for k in plan.stab_k_e]
+    text = "\n".join([
+        "## 4. Stability map of the adaptive impedance law", "",
+        "beta swept as multiples of the eq. 33 bound alpha b (k + k_e) / (2 k_e (alpha b + m)) with the true "
+        "k_e, the law's m, b, k (CFPC's) and alpha = 1/500 s, on the plane (constant 10 N, 2.5 s dwell). "
+        "Binary selection so that the law acts alone after contact. A run is classed unstable if it stopped "
+        f"(safety limit / non-finite), lost contact, or its true force varies more than {OSC_THRESHOLD:g} x f_d "
+        "peak-to-peak over the last 1 s of the dwell.", "",
+        _table(["k_e N/m", "beta / bound", "beta", "class", "pp last 1 s N", "overshoot %", "losses", "status"],
+               rows), "",
+        "Measured onset (smallest tested multiple of the bound classed unstable):", "",
+        _table(["k_e N/m", "onset (x bound)"], onset_rows), "",
+        "The bound ignores servo lag, the filter and the delay, and the stiffness the controller sees is the "
+        "servo in series with k_e (lower than k_e), so it is necessary, not sufficient.", "",
+        "![stability](fig/stability.png)", ""])
+    return text, {"onset": onset, "pts": pts}
+
+
+def _sec_ablation(res: dict[str, JobResult], plan: Plan) -> str:
+    rows = []
+    for surf in plan.ablation_surfaces:
+        for sel in ("binary", "weighted"):
+            for law in ("impedance", "adaptive"):
+                r = res.get(f"abl/{surf}/{sel}+{law}")
+                rows.append([surf, sel, "fixed" if law == "impedance" else "adaptive",
+                             _f(_m(r, "overshoot_pct"), 2), _f(_m(r, "settling_time"), 2),
+                             _f(_m(r, "steady_state_error"), 3), _f(_m(r, "rmse_traverse"), 3),
+                             _f(r.feat.get("s_jump", float("nan")) if r else float("nan"), 2), _status(r)])
+    return "\n".join([
+        "## 5. Ablation: selection x force law", "",
+        "CFPC's parameters (m, b, k, f_lim, lam, frozen reference) with the selection policy and the force law "
+        "swapped (controller.compose). Fixed impedance: beta = 0, reference from the nominal stiffness "
+        "(3 x k_e). Constant 10 N profile, seed 0. s jump: largest per-tick change of the selection weight "
+        "(1 = hard switch).", "",
+        _table(["surface", "selection", "impedance", "overshoot % (true)", "settling s", "sse N",
+                "RMSE traverse N", "s jump", "status"], rows), ""])
+
+
+SENS_UNITS = {"f_lim": "N", "lam": "", "k_e": "N/m", "offset": "m", "noise": "N", "control_rate": "Hz",
+              "approach_speed": "m/s"}
+
+
+def _sec_sensitivity(res: dict[str, JobResult], plan: Plan, out: Path) -> tuple[str, list[list[str]]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    params = list(plan.sens)
+    ncol = 3
+    nrow = max(1, math.ceil(len(params) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(11.0, 3.4 * nrow), squeeze=False)
+    rows, envelope = [], []
+    for ax, param in zip(axes.ravel(), params, strict=False):
+        vals = plan.sens[param]
+        for i, c in enumerate(("cfpc", "hfpc")):
+            ys = [_m(res.get(f"sens/{param}={v:g}/{c}"), "overshoot_pct") for v in vals]
+            if all(not math.isfinite(y) for y in ys) and not any(f"sens/{param}={v:g}/{c}" in res for v in vals):
+                continue
+            ax.plot(vals, [max(y, 0.0) if math.isfinite(y) else np.nan for y in ys], "o-", color=f"C{i}",
+                    label=c.upper())
+            bad = [v for v, y in zip(vals, ys, strict=True) if not math.isfinite(y)]
+            if bad:  # no valid engagement window (false contact detection): mark at the top
+                ax.plot(bad, [50.0] * len(bad), "x", color=f"C{i}", ms=9, label=f"{c.upper()} n/a (false contact)")
+        ax.axhline(NO_OVERSHOOT_PCT, color="r", ls="--", lw=1, label="2%")
+        ax.set(title=param, xlabel=f"{param} ({SENS_UNITS.get(param, '')})", ylabel="overshoot % (true)")
+        if param in ("k_e", "lam"):
+            ax.set_xscale("log")
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_ylim(bottom=0.0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        ok_vals = []
+        for v in vals:
+            for c in ("cfpc", "hfpc"):
+                r = res.get(f"sens/{param}={v:g}/{c}")
+                if r is None:
+                    continue
+                rows.append([param, f"{v:g}", c.upper(), _f(_m(r, "overshoot_pct"), 2),
+                             _f(_m(r, "overshoot_measured_pct"), 2), _f(_m(r, "settling_time"), 2),
+                             _f(_m(r, "peak_force_n"), 1), _status(r)])
+            if _no_overshoot(res.get(f"sens/{param}={v:g}/cfpc")):
+                ok_vals.append(v)
+        fails = [v for v in vals if v not in ok_vals]
+        envelope.append([param, ", ".join(f"{v:g}" for v in vals), ", ".join(f"{v:g}" for v in ok_vals) or "none",
+                         ", ".join(f"{v:g}" for v in fails) or "none"])
+    for ax in axes.ravel()[len(params):]:
+        ax.axis("off")
+    fig.tight_layout()
+    (out / "fig").mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "fig" / "sensitivity.png", dpi=110)
+    plt.close(fig)
+    for c in ("cfpc", "hfpc"):
+        r = res.get(f"sens/rate125_slow=0.0075/{c}")
+        if r is not None:
+            rows.append(["125 Hz + 7.5 mm/s approach", "125", c.upper(), _f(_m(r, "overshoot_pct"), 2),
+                         _f(_m(r, "overshoot_measured_pct"), 2), _f(_m(r, "settling_time"), 2),
+                         _f(_m(r, "peak_force_n"), 1), _status(r)])
+    r = res.get("sens/rate125_slow=0.0075/cfpc")
+    if r is not None:
+        envelope.append(["125 Hz with 7.5 mm/s approach", "0.0075 m/s", "0.0075" if _no_overshoot(r) else "none",
+                         "none" if _no_overshoot(r) else "0.0075"])
+    text = "\n".join([
+        "## 6. Sensitivity of CFPC: where does 'no overshoot' stop holding?", "",
+        f"Plane, constant 10 N, one parameter changed at a time from the defaults (k_e 2e4 N/m, offset -4 mm, "
+        f"noise 0.2 N, 500 Hz, approach 10 mm/s, f_lim 10 N, lam 1); seed 0, {plan.short:g} s runs (engagement "
+        "only, lengthened where contact comes late). "
+        f"'No overshoot' = true-force overshoot < {NO_OVERSHOOT_PCT:g}%, the run stable and contact detected "
+        "no earlier than the true touch. HFPC shown beside CFPC for the environment parameters. n/a overshoot: "
+        "the engagement window is empty because the detector latched before the tool touched (see status).", "",
+        _table(["parameter", "value", "controller", "overshoot % (true)", "overshoot % (F/T)", "settling s",
+                "peak N", "status"], rows), "",
+        "### Operating envelope (CFPC, tested values)", "",
+        _table(["parameter", "tested", "< 2% holds", "fails"], envelope), "",
+        "![sensitivity](fig/sensitivity.png)", ""])
+    return text, envelope
+
+
+def _claims(res: dict[str, JobResult], plan: Plan, grind: dict[str, float], stab: dict[str, Any]) -> str:
+    rows = []
+
+    def worst(c: str, prof: str, key: str = "overshoot_pct") -> float:
+        vals = [_m(res.get(f"track/{s}/{prof}/{c}"), key) for s in plan.surfaces]
+        vals = [v for v in vals if math.isfinite(v)]
+        return max(vals) if vals else float("nan")
+
+    def ok_all(c: str, prof: str) -> bool:
+        return all(res.get(f"track/{s}/{prof}/{c}") is not None and res[f"track/{s}/{prof}/{c}"].status == "ok"
+                   for s in plan.surfaces)
+
+    w_c, w_h, w_n = worst("cfpc", "constant"), worst("hfpc", "constant"), worst("hfpc-naive", "constant")
+    rows.append(["CFPC reaches the desired force without overshoot (constant 10 N, all surfaces)",
+                 f"worst true-force overshoot {_f(w_c)}% (criterion < {NO_OVERSHOOT_PCT:g}%)",
+                 "holds" if w_c < NO_OVERSHOOT_PCT and ok_all("cfpc", "constant") else "does not hold"])
+    naive_peak = worst("hfpc-naive", "constant", "peak_force_n")
+    rows.append(["HFPC overshoots at the switch from position to force control",
+                 f"careful HFPC worst {_f(w_h)}%; naive HFPC worst {_f(w_n)}% (peak {_f(naive_peak, 1)} N)",
+                 ("holds for the naive baseline only" if w_h < NO_OVERSHOOT_PCT <= w_n else
+                  "holds" if w_h >= NO_OVERSHOOT_PCT else "does not hold")])
+    both_small = w_c < NO_OVERSHOOT_PCT and w_h < NO_OVERSHOOT_PCT and abs(w_c - w_h) < 0.5
+    rows.append(["CFPC overshoots less than HFPC", f"CFPC {_f(w_c)}% vs careful HFPC {_f(w_h)}% (worst case)",
+                 "holds" if w_c < w_h and not both_small else
+                 "no difference: both below 2%, within 0.5% of each other (0.05 N at 10 N)" if both_small
+                 else "does not hold (at default tuning)"])
+    jumps = {c: [res[k].feat.get("s_jump", float("nan")) for s in plan.surfaces
+                 if (k := f"track/{s}/constant/{c}") in res] for c in ("cfpc", "hfpc")}
+    jc, jh = _mean(jumps["cfpc"]), _mean(jumps["hfpc"])
+    rows.append(["CFPC's weights change smoothly (HFPC switches 0/1)",
+                 f"largest per-tick change of s: CFPC {_f(jc)}, HFPC {_f(jh)}",
+                 "holds" if math.isfinite(jc) and jc < 0.5 <= jh else "does not hold"])
+    rv_c = _mean([_m(res.get(f"track/{s}/variable/cfpc"), "rmse_traverse") for s in plan.surfaces])
+    rv_h = _mean([_m(res.get(f"track/{s}/variable/hfpc"), "rmse_traverse") for s in plan.surfaces])
+    rows.append(["CFPC tracks a variable force better than HFPC",
+                 f"mean traverse RMSE over surfaces: CFPC {_f(rv_c, 3)} N, HFPC {_f(rv_h, 3)} N",
+                 "holds" if rv_c < rv_h else "does not hold"])
+    sse = [abs(_m(res.get(f"track/{s}/constant/cfpc"), "steady_state_error")) for s in plan.surfaces]
+    rows.append(["Zero steady-state force error for a step (adaptive impedance)",
+                 f"CFPC worst |mean error| over the last 0.3 s of the dwell: "
+                 f"{_f(max(sse) if sse else float('nan'), 3)} N",
+                 "holds" if sse and max(sse) < 0.1 else "does not hold"])
+    ra_h, ra_c = grind.get("ra_hfpc", float("nan")), grind.get("ra_cfpc", float("nan"))
+    rows.append(["Grinding at 10 N: Ra 0.49 -> 0.059 um (HFPC), 0.031 um (CFPC); CFPC about half of HFPC",
+                 f"model: {_f(grind.get('ra_before', float('nan')), 3)} -> {_f(ra_h, 4)} um (HFPC), "
+                 f"{_f(ra_c, 4)} um (CFPC); ratio {_f(ra_c / ra_h if ra_h else float('nan'), 3)}",
+                 "holds" if ra_c < 0.8 * ra_h else
+                 "does not hold: no difference (the careful HFPC does not overshoot either)"
+                 if abs(ra_c - ra_h) <= 0.05 * ra_h else
+                 "CFPC lower, but not by much" if ra_c < ra_h else "does not hold"])
+    onset = stab.get("onset", {})
+    stable_above = [m for _, _, m, u in stab.get("pts", []) if not u and m > 1.0]
+    unstable_below = sorted({m for _, _, m, u in stab.get("pts", []) if u and m < 1.0})
+    rows.append(["Adaptive impedance is stable for 0 < beta < eq. 33 bound",
+                 (f"unstable below the bound at multiples {', '.join(f'{m:g}' for m in unstable_below)}; "
+                  if unstable_below else "no unstable run below the bound; ")
+                 + (f"stable above it at {', '.join(f'{m:g}' for m in sorted(set(stable_above)))}"
+                    if stable_above else "no stable run above it")
+                 + f" (onset by k_e: {', '.join(f'{k:g}: x{v:g}' for k, v in onset.items()) or 'none seen'})",
+                 "bound is not sufficient" if unstable_below else "holds on the tested grid"])
+    return "\n".join(["## 7. The paper's claims against our numbers", "",
+                      _table(["paper's claim", "our number", "verdict"], rows), ""])
+
+
+# -- entry points ------------------------------------------------------------------------------------
+def make_report(out_dir: str | Path, jobs: int = 2, quick: bool = False, plan: Plan | None = None,
+                progress: Callable[[int, int, JobResult], None] | None = None) -> Path:
+    """Run every job of the plan (default: the full plan, or Plan.quick() when quick) and write
+    out_dir/report.md, out_dir/fig/*.png and the traces used by the figures (out_dir/runs). Returns the
+    path of report.md."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = plan or (Plan.quick() if quick else Plan())
+    t0 = time.perf_counter()
+    job_list = _resolve_beta(plan_jobs(plan))
+    res = run_jobs(job_list, jobs=jobs, runs_dir=out / "runs", progress=progress)
+    wall = time.perf_counter() - t0
+    s1 = _sec_simulations(res, plan, out)
+    s2 = _sec_tracking(res, plan)
+    s3, grind = _sec_grinding(res, plan, out)
+    s4, stab = _sec_stability(res, plan, out)
+    s5 = _sec_ablation(res, plan)
+    s6, _ = _sec_sensitivity(res, plan, out)
+    s7 = _claims(res, plan, grind, stab)
+    n_bad = sum(r.status == "failed" for r in res.values())
+    head = "\n".join([
+        "# CFPC vs HFPC: reproduction of the paper's evaluation", "",
+        f"Generated by `cfpc-bench report` ({'quick' if quick else 'full'} plan): {len(job_list)} simulated runs "
+        f"on {jobs} worker(s) in {wall:.0f} s wall; {n_bad} failed to run. Simulation (MuJoCo UR5e cell), not "
+        "hardware; grinding numbers come from a removal model. Forces N, lengths m unless stated, overshoot "
+        "on the true contact force.", "",
+        "Contents: 1 simulations (Figs. 4-6 style), 2 tracking tables, 3 grinding, 4 stability map, "
+        "5 ablation, 6 sensitivity and operating envelope, 7 claims table.", ""])
+    failed = [f"- `{k}`: {r.reason}" for k, r in sorted(res.items()) if r.status == "failed"]
+    tail = ["## Runs that failed to run", "", *failed, ""] if failed else []
+    report = out / "report.md"
+    report.write_text("\n".join([head, s7, s1, s2, s3, s4, s5, s6, *tail]))
+    return report
+
+
+def report_main(out: str | Path = "report", jobs: int = 2, quick: bool = False) -> int:
+    """CLI body: make the report, print where it is; 0 on success, 1 if any run failed to execute."""
+    def progress(i: int, n: int, r: JobResult) -> None:
+        print(f"[report] {i}/{n} {r.job.key}: {r.status} ({r.wall:.1f} s)", file=sys.stderr, flush=True)
+
+    path = make_report(out, jobs=jobs, quick=quick, progress=progress)
+    text = path.read_text()
+    print(f"report written: {path}")
+    return 1 if "## Runs that failed to run" in text else 0
