@@ -30,10 +30,19 @@ class PathPlanner:
             self.t_contact = t
             self.t_traverse = t + c.dwell
             self.t_end = self.t_traverse + (c.s_end - c.s_start) / c.traverse_speed
-        h = max(c.start_height - c.approach_speed * t, -c.approach_depth)
+        h = max(c.start_height - self._approach_distance(t), -c.approach_depth)
         if np.isnan(self.t_contact) or t < self.t_traverse:
             return c.s_start, h
         return min(c.s_start + c.traverse_speed * (t - self.t_traverse), c.s_end), h
+
+    def _approach_distance(self, t: float) -> float:
+        """Distance travelled (m) at time t on a constant-acceleration ramp to the approach speed."""
+        v, tr = self.cfg.approach_speed, self.cfg.approach_ramp
+        if t <= 0.0:
+            return 0.0
+        if t < tr:
+            return 0.5 * v * t * t / tr
+        return v * (t - 0.5 * tr)
 
     def phases(self) -> dict[str, float]:
         return {"t_contact_detected": self.t_contact, "t_traverse_start": self.t_traverse,

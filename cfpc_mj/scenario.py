@@ -73,6 +73,9 @@ class PathCfg(_Strict):
     s_end: float = Field(0.06, description="path coordinate where the traverse ends (m)")
     start_height: float = Field(0.02, gt=0, le=0.1, description="start above the nominal surface (m)")
     approach_speed: float = Field(0.01, gt=0, le=0.05, description="m/s")
+    approach_ramp: float = Field(0.2, ge=0, le=2.0,
+                                 description="s to reach the approach speed (constant acceleration): a step in "
+                                             "speed shakes the tool and its inertia reads as force")
     approach_depth: float = Field(0.01, ge=0, le=0.03,
                                   description="free-space reference aims this far below nominal (m)")
     dwell: float = Field(1.5, ge=0, description="s in contact before the traverse starts")
