@@ -7,12 +7,14 @@ Friction: MuJoCo's soft friction cone chatters when a tool on a compliant arm sl
 frictionless in the solver and the backend applies a regularised Coulomb force instead, each physics
 step: F_t = -mu F_n v_t / sqrt(|v_t|^2 + v_eps^2) at the contact point, on the disc and (opposite) on
 the workpiece, F_n from the previous step, as Cartesian applied wrenches (which the F/T sensor sees).
+With the disc spinning (sliding speed >> v_eps) it is updated once per control tick instead.
 
 Ground truth `f_true`: the tool-workpiece contact force along the tool axis (N, compressive > 0).
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import mujoco
@@ -71,6 +73,10 @@ class SimBackend:
         self._spindle_act = m.actuator(P + scene_model.SPINDLE_ACTUATOR).id
         self._spindle_dof = m.joint(P + scene_model.SPINDLE_JOINT).dofadr[0]
         self.spindle_speed = scn.grinder.spindle_rpm * 2 * np.pi / 60.0  # rad/s
+        # When the disc's own sliding speed dwarfs the regularisation speed, friction is a force of
+        # constant size along a direction set by the spin: holding it over one control tick is safe
+        # (and 2-8x cheaper). Without spin it is viscous near zero speed and must be updated each step.
+        self._friction_per_tick = scn.grinder.contact_radius * self.spindle_speed > 20 * FRICTION_V_EPS
         sc = scn.sensor
         self._noise = np.array([sc.noise_force] * 3 + [sc.noise_torque] * 3)
         self._quant = np.array([sc.quant_force] * 3 + [sc.quant_torque] * 3)
@@ -119,39 +125,53 @@ class SimBackend:
         self.data.ctrl[self._arm_act] = np.clip(q_target, self._ctrl_lo, self._ctrl_hi)
 
     def step(self) -> None:
-        for _ in range(self.n_sub):
+        if self._friction_per_tick:
             self._apply_friction()
-            mujoco.mj_step(self.model, self.data)
+            for _ in range(self.n_sub):
+                mujoco.mj_step(self.model, self.data)
+        else:
+            for _ in range(self.n_sub):
+                self._apply_friction()
+                mujoco.mj_step(self.model, self.data)
         self._sample()
 
     def _apply_friction(self) -> None:
-        """Regularised Coulomb friction at the tool contact, into qfrc_applied (see module doc)."""
+        """Regularised Coulomb friction at the tool contact, as applied wrenches (see module doc).
+
+        Scalar float arithmetic on purpose: on 3-vectors it is several times faster than numpy's
+        per-call overhead, and this runs every physics step."""
         d, m = self.data, self.model
-        d.xfrc_applied[:] = 0.0
+        xf = d.xfrc_applied
+        xf[:] = 0.0
         if self._mu <= 0.0:
             return
+        tool = self._tool_geom
         for i in range(d.ncon):
             c = d.contact[i]
-            if c.geom1 != self._tool_geom and c.geom2 != self._tool_geom:
+            if c.geom1 != tool and c.geom2 != tool:
                 continue
-            other = c.geom1 if c.geom2 == self._tool_geom else c.geom2
-            mujoco.mj_contactForce(m, d, i, self._cf)
-            fn = self._cf[0]
+            other = c.geom1 if c.geom2 == tool else c.geom2
+            fn = float(d.efc_force[c.efc_address])  # condim 1: the contact's one row is its normal force (N)
             if fn <= 0.0:
                 continue
-            n = c.frame[:3]
-            mujoco.mj_jac(m, d, self._jac_a, None, c.pos, self._tool_body)
-            mujoco.mj_jac(m, d, self._jac_b, None, c.pos, m.geom_bodyid[other])
-            v = (self._jac_a - self._jac_b) @ d.qvel
-            vt = v - (v @ n) * n
-            f = -self._mu * fn * vt / np.sqrt(vt @ vt + FRICTION_V_EPS**2)
+            pos = c.pos
+            wp_body = m.geom_bodyid[other]
+            mujoco.mj_jac(m, d, self._jac_a, None, pos, self._tool_body)
+            mujoco.mj_jac(m, d, self._jac_b, None, pos, wp_body)
+            vx, vy, vz = ((self._jac_a - self._jac_b) @ d.qvel).tolist()  # relative velocity, tool - workpiece
+            nx, ny, nz = c.frame[:3].tolist()
+            vn = vx * nx + vy * ny + vz * nz
+            tx, ty, tz = vx - vn * nx, vy - vn * ny, vz - vn * nz
+            scale = -self._mu * fn / math.sqrt(tx * tx + ty * ty + tz * tz + FRICTION_V_EPS**2)
+            fx, fy, fz = scale * tx, scale * ty, scale * tz
+            px, py, pz = pos.tolist()
             # xfrc_applied (a wrench at the body's centre of mass), not qfrc_applied: MuJoCo's force
             # sensors see Cartesian applied wrenches, so the F/T sensor feels the friction
-            for body, force in ((self._tool_body, f), (m.geom_bodyid[other], -f)):
-                r = c.pos - d.xipos[body]
-                d.xfrc_applied[body, :3] += force
-                d.xfrc_applied[body, 3:] += (r[1] * force[2] - r[2] * force[1], r[2] * force[0] - r[0] * force[2],
-                                             r[0] * force[1] - r[1] * force[0])
+            for body, sign in ((self._tool_body, 1.0), (wp_body, -1.0)):
+                cx, cy, cz = d.xipos[body].tolist()
+                rx, ry, rz = px - cx, py - cy, pz - cz
+                gx, gy, gz = sign * fx, sign * fy, sign * fz
+                xf[body] += (gx, gy, gz, ry * gz - rz * gy, rz * gx - rx * gz, rx * gy - ry * gx)
 
     def close(self) -> None:
         pass
