@@ -14,6 +14,7 @@ from rich.table import Table
 from .bench import SWEEP_PARAMS, bench_main, compare_main, sweep_main
 from .controller import PRESETS, compose
 from .metrics import Metrics, compute_metrics
+from .rtde.commands import register as _register_rtde_commands
 from .scenario import PROFILE_NAMES, ScenarioError, builtin_names, load_scenario
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -77,6 +78,9 @@ def run(
     rerun: bool = typer.Option(False, "--rerun", help="stream to the Rerun viewer (spawns one or uses the one "
                                "on port 9876); without a display it saves to --rrd or OUT/run.rrd"),
     rrd: Path | None = typer.Option(None, "--rrd", help="save a Rerun recording to this .rrd file (no viewer)"),
+    backend_kind: str = typer.Option("sim", "--backend", help="sim | rtde (a real UR, or `cfpc-bench emulate`)"),
+    host: str | None = typer.Option(None, help="robot address for --backend rtde"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="rtde: connect and stream state, never move"),
 ) -> None:
     """Run one scenario with one controller; print metrics; write metrics.json and the trace."""
     from .runner import default_controller
@@ -106,13 +110,21 @@ def run(
             _fail(f"invalid option: {exc}")
     ctrl = compose(default_controller(scn, controller), selection=selection, force_law=force_law)
 
-    backend, observers = None, []
+    from .backends.base import BackendError
+    from .rtde.commands import open_backend
+
+    observers = []
+    try:
+        backend = open_backend(backend_kind, scn, host, dry_run)  # None for sim
+    except (ValueError, BackendError) as exc:
+        _fail(str(exc))
     if rerun or rrd:
         from .backends.sim import SimBackend
         from .viz.rerun_log import RerunRecorder
 
-        backend = SimBackend(scn)
-        observers.append(RerunRecorder("spawn" if rerun else "save", rrd or out / "run.rrd", None, backend.model))
+        backend = backend or SimBackend(scn)
+        model = getattr(backend, "model", None) or SimBackend(scn).model  # RTDE: draw the nominal cell
+        observers.append(RerunRecorder("spawn" if rerun else "save", rrd or out / "run.rrd", None, model))
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=err_console, transient=True) as bar:
         task = bar.add_task(f"{scn.name} / {ctrl.name} / {profile or scn.default_profile}", total=1.0)
@@ -228,6 +240,9 @@ def report(
     from .report import report_main
 
     raise typer.Exit(report_main(out, jobs, quick))
+
+
+_register_rtde_commands(app)
 
 
 def main() -> None:

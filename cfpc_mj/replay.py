@@ -75,12 +75,13 @@ def replay(trace: Trace, params: ReplayParams = ReplayParams()) -> Trace:
 
 
 def compare(before: Trace, after: Trace) -> dict[str, float]:
-    """Summary numbers for the user: force noise in contact (N, std of f_meas minus a 50-tick moving
-    mean), mean |change| of f_meas (N) and of the force-axis weight (1), and the fraction of contact
-    ticks in pure force control (s_w = 0) before and after."""
+    """Summary numbers for the user: force ripple in contact (N, std of f_meas about its 50-tick
+    moving mean: sensor noise left after the filter plus fast closed-loop oscillation), mean |change|
+    of f_meas (N) and of the force-axis weight (1), and the fraction of contact ticks in pure force
+    control (s_w = 0) before and after."""
     c = np.nan_to_num(before["contact"]) > 0.5
 
-    def noise(f: np.ndarray) -> float:
+    def ripple(f: np.ndarray) -> float:
         if c.sum() < 60:
             return float("nan")
         fc = f[c]
@@ -91,8 +92,8 @@ def compare(before: Trace, after: Trace) -> dict[str, float]:
     return {
         "ticks": float(before.n),
         "contact_ticks": float(c.sum()),
-        "f_noise_before": noise(before["f_meas"]),
-        "f_noise_after": noise(after["f_meas"]),
+        "f_ripple_before": ripple(before["f_meas"]),
+        "f_ripple_after": ripple(after["f_meas"]),
         "mean_abs_df": float(np.nanmean(np.abs(after["f_meas"] - before["f_meas"]))),
         "mean_abs_ds": float(np.nanmean(np.abs(sw1 - sw0))),
         "force_control_fraction_before": float(np.mean(sw0[c] < 1e-9)) if c.any() else float("nan"),

@@ -179,6 +179,7 @@ def run(
             for ob in observers:
                 ob.on_ticks(trace, last_obs, trace.n)
         trace.meta.update(planner.phases())
+        trace.meta["backend_events"] = list(getattr(backend, "events", []))
         trace.meta["status"] = result.status
         trace.meta["reason"] = result.reason
         for ob in observers:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -155,6 +156,19 @@ def test_client_reads_servos_zeroes_and_stops(emu, kin):
 
 
 # --- the backend against the emulator ----------------------------------------------------------------
+def _quick(name: str, rate: float, duration: float, approach_speed: float = 0.02):
+    """The scenario at `rate` (Hz) for `duration` (s); the default 20 mm/s approach touches after ~1.2 s
+    instead of ~2.4 s, to keep tests short."""
+    from cfpc_mj.scenario import load_scenario
+
+    scn = load_scenario(name)
+    return type(scn).model_validate({
+        **scn.model_dump(),
+        "timing": {**scn.timing.model_dump(), "control_rate": rate, "duration": duration},
+        "path": {**scn.path.model_dump(), "approach_speed": approach_speed},
+    })
+
+
 def test_backend_dry_run_streams_without_moving(emu):
     before = len(emu.find("SCRIPT"))
     be = RTDEBackend(RTDEParams(emu.host, dry_run=True))
@@ -189,7 +203,8 @@ def test_backend_joint_speed_and_workspace_limits(emu):
     low[1] += 0.001  # shoulder down a little (0.5 rad/s): within the speed limit
     z_low = be.kin.tcp_pose(low)[0][2]
     assert z_low < be.kin.tcp_pose(q)[0][2]
-    be = RTDEBackend(RTDEParams(emu.host, safety=RTDESafety(workspace_lo=(-0.9, -0.9, z_low + 1e-4))))
+    # the same checks guard a dry run (no control script: quicker to open and close)
+    be = RTDEBackend(RTDEParams(emu.host, dry_run=True, safety=RTDESafety(workspace_lo=(-0.9, -0.9, z_low + 1e-4))))
     try:
         be.reset(q)
         with pytest.raises(BackendError, match="workspace"):
@@ -201,19 +216,34 @@ def test_backend_joint_speed_and_workspace_limits(emu):
 def test_backend_runs_the_controller_into_contact(emu):
     """The unchanged runner and CFPC controller on the emulated robot: touch the plate, hold 10 N."""
     from cfpc_mj import runner
-    from cfpc_mj.scenario import load_scenario
 
-    scn = load_scenario("plane")
-    scn = scn.model_copy(update={"timing": scn.timing.model_copy(update={"duration": 4.5})})
+    scn = _quick("plane", 500.0, 3.0)
     be = RTDEBackend(RTDEParams(emu.host, control_rate=scn.timing.control_rate))
     res = runner.run(scn, runner.default_controller(scn, "cfpc"), backend=be)
     assert res.status == "ok", res.reason
     tr = res.trace
-    assert tr.n == 2250
+    assert tr.n == 1500
     assert np.all(np.isnan(tr["f_true"]))  # no ground truth over RTDE
     assert np.nanmax(tr["contact"]) == 1.0
     assert np.mean(tr["f_meas"][-250:]) == pytest.approx(10.0, abs=2.0)
     assert be.events[-2:] == ["servoStop", "stopScript"]
+
+
+def test_cb3_at_125_hz_with_the_robots_tcp_force():
+    """A CB3 controller (3.15): 125 Hz, no ft_raw_wrench, so the backend uses actual_TCP_force."""
+    from cfpc_mj import runner
+
+    # the scenario's own 10 mm/s approach: at 125 Hz, over RTDE's extra latency (sample age up to one
+    # period), the 20 mm/s approach went unstable in the traverse in 2 of 4 trials (simulation: stable)
+    scn = _quick("plane", 125.0, 4.5, approach_speed=0.01)
+    with EmulatorProcess(fresh_host(), "--version", "3.15.8.0", "--log-recipes") as emu:
+        be = RTDEBackend(RTDEParams(emu.host, control_rate=125.0))
+        assert be.version[:2] == (3, 15) and be.wrench_source == "tcp_force"
+        res = runner.run(scn, runner.default_controller(scn, "cfpc"), backend=be)
+        freqs = {ln.split()[3] for ln in emu.find("RECIPE O")}
+    assert res.status == "ok", res.reason
+    assert res.trace.n == 562 and freqs == {"125"}
+    assert np.mean(res.trace["f_meas"][-60:]) == pytest.approx(10.0, abs=2.0)
 
 
 # --- faults ------------------------------------------------------------------------------------------
@@ -254,7 +284,7 @@ def test_link_drop_stops_within_two_periods_and_keeps_trace():
 
 
 def test_late_packets_fire_the_watchdog():
-    with EmulatorProcess(fresh_host(), "--late-after", "1.0", "--late-gap", "0.3") as emu:
+    with EmulatorProcess(fresh_host(), "--late-after", "0.7", "--late-gap", "0.3") as emu:
         be = RTDEBackend(RTDEParams(emu.host))
         try:
             be.reset(np.array(be.rtde_r.getActualQ()))
@@ -266,7 +296,7 @@ def test_late_packets_fire_the_watchdog():
 
 
 def test_force_spike_stops_and_retracts(kin):
-    with EmulatorProcess(fresh_host(), "--spike-after", "1.0", "--spike-force", "300") as emu:
+    with EmulatorProcess(fresh_host(), "--spike-after", "0.7", "--spike-force", "300") as emu:
         be = RTDEBackend(RTDEParams(emu.host))
         try:
             q0 = be.reset(np.array(be.rtde_r.getActualQ())).q
@@ -295,3 +325,62 @@ def test_silent_listener_fails_fast_with_a_clear_error():
         with pytest.raises(BackendError, match="accepts connections but does not answer"):
             RTDEBackend(RTDEParams(emu.host, connect_timeout=1.5))
         assert time.monotonic() - t < 2.0
+
+
+CTRL_C_CLIENT = """
+import sys
+from cfpc_mj import runner
+from cfpc_mj.backends.rtde import RTDEBackend, RTDEParams
+from cfpc_mj.scenario import load_scenario
+scn = load_scenario("plane")
+be = RTDEBackend(RTDEParams(sys.argv[1]))
+print("CONNECTED", flush=True)
+res = runner.run(scn, runner.default_controller(scn, "cfpc"), backend=be)
+print("STATUS", res.status, res.reason, be.events, flush=True)
+"""
+
+
+def test_ctrl_c_stops_the_servo_and_the_script(tmp_path):
+    script = tmp_path / "client.py"
+    script.write_text(CTRL_C_CLIENT)
+    with EmulatorProcess(fresh_host()) as emu:
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        client = subprocess.Popen([sys.executable, str(script), emu.host], cwd=ROOT, env=env, text=True,
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        try:
+            assert client.stdout is not None
+            assert client.stdout.readline().startswith("CONNECTED")
+            time.sleep(0.8)  # in the loop
+            client.send_signal(signal.SIGINT)
+            out, _ = client.communicate(timeout=15)
+        finally:
+            if client.poll() is None:
+                client.kill()
+                client.wait(timeout=5)
+    assert "STATUS failed interrupted (Ctrl-C) ['servoStop', 'stopScript']" in out, out
+    assert emu.find("LOG servoStop") and emu.find("LOG stopScript")
+
+
+STALL_CLIENT = """
+import sys
+import time
+from cfpc_mj.backends.rtde import RTDEBackend, RTDEParams
+print("START", time.monotonic(), flush=True)
+RTDEBackend(RTDEParams(sys.argv[1], hard_deadline=float(sys.argv[2])))
+print("CONSTRUCTED")
+"""
+
+
+def test_peer_that_stalls_inside_ur_rtde_setup_is_cut_off_by_the_hard_deadline(tmp_path):
+    """Passes the port probe, then never answers a recipe: ur_rtde would block for ever with the GIL."""
+    script = tmp_path / "client.py"
+    script.write_text(STALL_CLIENT)
+    with EmulatorProcess(fresh_host(), "--stall-setup") as emu:
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        proc = subprocess.run([sys.executable, str(script), emu.host, "2.0"], cwd=ROOT, env=env, text=True,
+                              capture_output=True, timeout=20)
+        t_end = time.monotonic()
+    assert proc.returncode != 0 and "CONSTRUCTED" not in proc.stdout
+    assert "did not finish within 2.0 s" in proc.stderr, proc.stderr
+    t_start = float(proc.stdout.split("START", 1)[1].split()[0])
+    assert t_end - t_start < 3.5  # the 2 s deadline (+ probe, watchdog start-up, process exit)

@@ -12,8 +12,9 @@ Never hang: ur_rtde's constructors block without a timeout while holding the GIL
 can abandon them. Before ur_rtde sees the host, `probe()` talks to the three ports itself with socket
 timeouts (connect, RTDE version handshake, dashboard welcome line, script port) within
 `connect_timeout`; a wrong host, a closed port or a silent listener fails there with a clear message.
-A peer that passes the probe and then stalls inside ur_rtde's setup is caught by `faulthandler`'s C
-watchdog (`hard_deadline`), which dumps the stack and exits the process; it needs no GIL.
+A peer that passes the probe and then stalls inside ur_rtde's setup cannot be interrupted from inside
+this process (the GIL is held), so a small watchdog process (`hard_deadline`) prints the reason and
+terminates this one; closing its stdin when the constructors return cancels it.
 
 Safety, checked on every tick: the contact force limit (stop and retract along the tool axis), the
 TCP workspace box and the joint speed of each command (stop), a watchdog on stale robot data and on
@@ -26,9 +27,11 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import faulthandler
+import os
+import signal
 import socket
 import struct
+import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -78,8 +81,9 @@ class RTDEParams:
     tcp_force_sign: +1 if actual_TCP_force has the raw sensor's sign (as the emulator reports it),
     -1 if the robot reports the force on the environment (check on your robot, see README).
     servo_lookahead (s, 0.03-0.2) and servo_gain (100-2000): servoJ smoothing.
-    connect_timeout: deadline of the port probe (s). hard_deadline: faulthandler exit if ur_rtde's
-    constructors take longer (s; None disables). dry_run: stream state, never command motion.
+    connect_timeout: deadline of the port probe (s). hard_deadline: the process is terminated with a
+    message if ur_rtde's constructors take longer (s; None disables; the script may take 5 s to start).
+    dry_run: stream state, never command motion.
     zero_ft_sensor: call zeroFtSensor at the start pose (zeroes actual_TCP_force on the robot)."""
 
     host: str
@@ -89,7 +93,7 @@ class RTDEParams:
     servo_lookahead: float = 0.1
     servo_gain: float = 300.0
     connect_timeout: float = 2.0
-    hard_deadline: float | None = 15.0
+    hard_deadline: float | None = 10.0
     dry_run: bool = False
     zero_ft_sensor: bool = True
     control_flags: int | None = None
@@ -113,7 +117,7 @@ def _connect(host: str, port: int, deadline: float) -> socket.socket:
     except ConnectionRefusedError:
         raise BackendError(f"nothing is listening on {what} (robot off, wrong address, or the "
                            "controller's RTDE/dashboard interface disabled)") from None
-    except (TimeoutError, socket.timeout):
+    except TimeoutError:
         raise BackendError(f"no answer from {what}: connecting timed out (wrong host, cable or firewall)") from None
     except OSError as exc:
         raise BackendError(f"cannot reach {what}: {exc.strerror or exc}") from None
@@ -152,7 +156,7 @@ def probe(host: str, timeout: float = 2.0) -> tuple[int, int, int, int]:
                 s.sendall(P.pack(P.GET_URCONTROL_VERSION))
                 size, ptype = P.HEADER.unpack(_recv_exact(s, 3, deadline))
                 version = struct.unpack(">IIII", _recv_exact(s, size - 3, deadline)[:16])
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 raise _silent(host, RTDE_PORT, "the RTDE protocol handshake") from None
             except (ConnectionError, struct.error) as exc:
                 raise BackendError(f"{host}:{RTDE_PORT} broke off the RTDE handshake ({exc})") from None
@@ -161,13 +165,81 @@ def probe(host: str, timeout: float = 2.0) -> tuple[int, int, int, int]:
                 s.settimeout(_remaining(deadline))
                 if not s.recv(256):
                     raise BackendError(f"{host}:{DASHBOARD_PORT} closed without a dashboard welcome line")
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 raise _silent(host, DASHBOARD_PORT, "with the dashboard welcome line") from None
         with _connect(host, SCRIPT_PORT, deadline):
             pass
     except TimeoutError:
         raise BackendError(f"probing {host} took longer than {timeout:.1f} s") from None
     return version  # type: ignore[return-value]
+
+
+class _LinkSentinel:
+    """An idle dashboard connection of our own, polled (non-blocking) every tick: when the controller
+    closes or resets its connections, the kernel reports EOF here at once, so the backend need not
+    wait for ur_rtde's receive thread to be scheduled. (A pulled cable closes nothing: that case is
+    the stale-data watchdog's.)"""
+
+    def __init__(self, host: str, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        self.sock = _connect(host, DASHBOARD_PORT, deadline)
+        try:
+            self.sock.settimeout(_remaining(deadline))
+            self.sock.recv(256)  # the welcome line
+        except TimeoutError:
+            self.close()
+            raise _silent(host, DASHBOARD_PORT, "with the dashboard welcome line") from None
+        self.sock.setblocking(False)
+
+    def alive(self) -> bool:
+        try:
+            data = self.sock.recv(4096)
+        except BlockingIOError:
+            return True  # nothing to read: still connected
+        except OSError:
+            return False
+        return bool(data)  # b"" is EOF; any unsolicited text is drained and ignored
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.sock.close()
+
+
+# --------------------------------------------------------------------------------------------------
+# Hard deadline on ur_rtde's constructors
+# --------------------------------------------------------------------------------------------------
+_WATCHDOG_SRC = r"""
+import os, select, signal, sys, time
+ppid, timeout, msg = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
+if select.select([sys.stdin], [], [], timeout)[0]:
+    sys.exit(0)  # stdin closed (or written): cancelled
+sys.stderr.write(msg + "\n")
+sys.stderr.flush()
+os.kill(ppid, signal.SIGTERM)
+time.sleep(1.0)
+try:
+    os.kill(ppid, signal.SIGKILL)  # a Python SIGTERM handler, if installed, cannot run without the GIL
+except ProcessLookupError:
+    pass
+"""
+
+
+class _SetupWatchdog:
+    """A separate process that terminates this one after `timeout` s unless `cancel()` is called
+    first. It is the only thing that can end a constructor blocked in C++ with the GIL held."""
+
+    def __init__(self, timeout: float, message: str) -> None:
+        sys.stderr.flush()
+        self._proc = subprocess.Popen([sys.executable, "-c", _WATCHDOG_SRC, str(os.getpid()), str(timeout), message],
+                                      stdin=subprocess.PIPE)
+
+    def cancel(self) -> None:
+        with contextlib.suppress(OSError):
+            self._proc.stdin.close()  # type: ignore[union-attr]
+        try:
+            self._proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            self._proc.send_signal(signal.SIGKILL)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -202,7 +274,12 @@ class RTDEBackend:
         if src == "auto":
             src = "ft_raw" if (self.version[0], self.version[1]) >= (5, 9) else "tcp_force"
         self.wrench_source = src
-        self._connect()
+        self._sentinel = _LinkSentinel(params.host, params.connect_timeout)
+        try:
+            self._connect()
+        except BackendError:
+            self._sentinel.close()
+            raise
         atexit.register(self.close)
 
     # --- connection --------------------------------------------------------------------------------
@@ -212,9 +289,9 @@ class RTDEBackend:
 
         p = self.params
         variables = list(RECEIVE_VARIABLES) + (["ft_raw_wrench"] if self.wrench_source == "ft_raw" else [])
-        if p.hard_deadline is not None:
-            sys.stderr.flush()
-            faulthandler.dump_traceback_later(p.hard_deadline, exit=True)
+        guard = _SetupWatchdog(p.hard_deadline, f"cfpc-bench: ur_rtde's connection to {p.host} did not finish "
+                               f"within {p.hard_deadline} s (the peer stopped answering during RTDE setup); "
+                               "exiting") if p.hard_deadline is not None else None
         try:
             self.rtde_r = rtde_receive.RTDEReceiveInterface(p.host, p.control_rate, variables)
             if not self.rtde_r.isConnected():
@@ -234,11 +311,13 @@ class RTDEBackend:
             self._disconnect()
             raise
         finally:
-            if p.hard_deadline is not None:
-                faulthandler.cancel_dump_traceback_later()
+            if guard is not None:
+                guard.cancel()
         self.status = "connected"
 
     def _link_up(self) -> bool:
+        if not self._sentinel.alive():
+            return False
         r_ok = self.rtde_r is not None and self.rtde_r.isConnected()
         c_ok = self.rtde_c is None or self.rtde_c.isConnected()
         return bool(r_ok and c_ok)
@@ -321,6 +400,7 @@ class RTDEBackend:
 
     # --- internals ---------------------------------------------------------------------------------
     def _disconnect(self) -> None:
+        self._sentinel.close()
         for iface in (self.rtde_c, self.rtde_r):
             if iface is not None:
                 with contextlib.suppress(Exception):

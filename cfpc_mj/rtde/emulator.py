@@ -127,7 +127,8 @@ class SimArm:
         self._mujoco.mju_mat2Quat(quat, R_tcp.ravel())
         rotvec = np.empty(3)
         self._mujoco.mju_quat2Vel(rotvec, quat, 1.0)
-        return ArmState(t=float(d.time), q=r.q, qd=r.qd, q_target=d.ctrl[:6].copy(),
+        arm_act = getattr(self.sim, "_arm_act", slice(0, 6))  # the cell may have more actuators (spindle)
+        return ArmState(t=float(d.time), q=r.q, qd=r.qd, q_target=d.ctrl[arm_act].copy(),
                         tcp_pose=np.concatenate([d.site_xpos[self._tcp], rotvec]),
                         wrench_raw=r.wrench, R_ws=d.site_xmat[self._ft].reshape(3, 3).copy())
 
@@ -143,6 +144,8 @@ class Faults:
     late_after/late_gap: stop streaming data packages for late_gap s (stays under ur_rtde's 2.5 s).
     spike_after/spike_force/spike_duration: add spike_force (N) along the sensor z axis to the wrench.
     silent: accept TCP connections on all ports and never answer (a port that hangs ur_rtde).
+    stall_setup: answer the version requests and the dashboard, then never answer a recipe setup
+    (passes a client's port probe, then hangs ur_rtde's constructor).
     """
 
     drop_after: float | None = None
@@ -152,6 +155,7 @@ class Faults:
     spike_force: float = 300.0
     spike_duration: float = 0.2
     silent: bool = False
+    stall_setup: bool = False
 
 
 @dataclass
@@ -264,7 +268,8 @@ class Controller:
                 s = self.arm.state()
                 f = self.cfg.faults
                 mt = self.motion_time()
-                if f.spike_after is not None and mt is not None and f.spike_after <= mt < f.spike_after + f.spike_duration:
+                spiking = f.spike_after is not None and mt is not None and 0 <= mt - f.spike_after < f.spike_duration
+                if spiking:
                     s.wrench_raw = s.wrench_raw + np.array([0, 0, f.spike_force, 0, 0, 0])
                 self.state = s
             next_t += dt
@@ -435,6 +440,9 @@ class Emulator:
                     conn.send(P.uint8_reply(ptype, 1 if ver in (1, 2) else 0))
                 elif ptype == P.GET_URCONTROL_VERSION:
                     conn.send(P.version_reply(*self.cfg.version))
+                elif self.cfg.faults.stall_setup and ptype in (P.CONTROL_PACKAGE_SETUP_OUTPUTS,
+                                                               P.CONTROL_PACKAGE_SETUP_INPUTS):
+                    continue
                 elif ptype == P.CONTROL_PACKAGE_SETUP_OUTPUTS:
                     freq, names = P.parse_setup_outputs(payload)
                     types = [P.output_type(n) or "NOT_FOUND" for n in names]
@@ -606,11 +614,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--spike-after", default=None)
     ap.add_argument("--spike-force", type=float, default=300.0)
     ap.add_argument("--silent", action="store_true")
+    ap.add_argument("--stall-setup", action="store_true")
     ap.add_argument("--log-recipes", action="store_true")
     a = ap.parse_args(argv)
     parts = [int(x) for x in a.version.split(".")] + [0, 0, 0]
     faults = Faults(drop_after=_opt(a.drop_after), late_after=_opt(a.late_after), late_gap=a.late_gap,
-                    spike_after=_opt(a.spike_after), spike_force=a.spike_force, silent=a.silent)
+                    spike_after=_opt(a.spike_after), spike_force=a.spike_force, silent=a.silent,
+                    stall_setup=a.stall_setup)
     cfg = EmulatorConfig(host=a.host, version=tuple(parts[:4]), scenario=a.scenario,  # type: ignore[arg-type]
                          lifetime=a.lifetime, log_recipes=a.log_recipes, faults=faults)
     return serve(cfg)
