@@ -3,14 +3,15 @@ stage, and the full loop against bare `mujoco.mj_step` on the same model and tim
 
     /work/venv/bin/python benchmarks/bench_speed.py [--scenario plane] [--controller cfpc] [--duration 11]
 
-The loop is an instrumented copy of `cfpc_mj.runner.run` (same classes, same order of calls, same trace
-writes) with `time.perf_counter_ns` around each stage:
+The loop is the runner's own `ControlLoop`, driven stage by stage with `time.perf_counter_ns` around
+each stage method:
 - physics: `SimBackend.step` (n_sub physics steps per tick), split into the Python friction model
   (`_apply_friction`, timed by an instance-level wrapper) and the rest (`mj_step`);
-- sensing: `backend.read` (sensor model, ground-truth contact force);
+- sensing: `ControlLoop.sense` (`backend.read`: sensor model, ground-truth contact force; and the
+  measured TCP pose);
 - estimator: gravity compensation + Kalman (`WrenchEstimator.step`);
 - controller+path: planner, force profile, `ForcePositionController.step`, nominal surface geometry;
-- ik+kinematics: `Kinematics.tcp_pose` + `Kinematics.ik_step`;
+- ik+kinematics: `ControlLoop.solve_ik` (`Kinematics.ik_step`);
 - trace: writing the trace row; overhead: the rest (loop, checks, timers).
 Bare mj_step: the same compiled model and timestep, stepped from the start pose (backend.reset) with the
 controls held, as many steps as the loop took (free space, so a little cheaper per step than in contact).
@@ -29,17 +30,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import mujoco
-import numpy as np
 
-from cfpc_mj import model as scene_model
-from cfpc_mj.backends.sim import SimBackend, nominal_surface
-from cfpc_mj.controller import ForcePositionController
-from cfpc_mj.estimator import WrenchEstimator
+from cfpc_mj.backends.sim import SimBackend
+from cfpc_mj.estimator import ToolParams
 from cfpc_mj.kinematics import Kinematics
-from cfpc_mj.path import ForceProfile, PathPlanner, tool_rotation
-from cfpc_mj.runner import ZERO_TICKS, _quat, default_controller, kalman_for, run
+from cfpc_mj.runner import ControlLoop, default_controller, kalman_for, run
 from cfpc_mj.scenario import load_scenario
-from cfpc_mj.trace import Trace
 
 STAGES = ("physics_mj_step", "physics_friction", "sensing", "estimator", "controller_path", "ik_kinematics",
           "trace", "overhead")
@@ -71,33 +67,14 @@ class SpeedResult:
 
 
 def timed_loop(scn, ctrl_name: str) -> SpeedResult:
-    """Run the instrumented loop on scenario scn; return its timing."""
+    """Run the runner's own ControlLoop stage by stage on scenario scn, timing each; return the timing."""
     ctrl = default_controller(scn, ctrl_name)
     backend = SimBackend(scn)
     dt = backend.control_dt
-    kin = Kinematics()
-    nominal = nominal_surface(scn)
-    planner = PathPlanner(scn.path)
-    f_d_of = ForceProfile(scn.profiles[scn.default_profile])
-    est = WrenchEstimator(kalman_for(scn), dt)
-    ctl = ForcePositionController(ctrl, dt)
-    n_ticks = int(round(scn.timing.duration / dt))
-    trace = Trace(capacity=n_ticks)
-
-    s0, h0 = planner.update(0.0, False)
-    q_cmd = kin.solve_ik(np.array(scene_model.HOME_Q), nominal.point(s0) + h0 * nominal.normal(s0),
-                         tool_rotation(nominal, s0))
-    q_start = q_cmd.copy()
-    reading = backend.reset(q_cmd)
-    zero = []
-    for _ in range(ZERO_TICKS):
-        backend.command(q_cmd)
-        backend.step()
-        reading = backend.read()
-        zero.append(reading.wrench)
-    est.zero(np.array(zero[ZERO_TICKS // 2:]), kin.sensor_rotation(reading.q))
-    ctl.reset(h0)
-    t_start = reading.t
+    loop = ControlLoop(scn, ctrl, scn.default_profile, backend, kalman_for(scn), ToolParams(), Kinematics())
+    loop.start()
+    q_start = loop.q_start
+    trace = loop.trace
 
     acc = dict.fromkeys(STAGES, 0)
     m, dmj = backend.model, backend.data
@@ -105,7 +82,7 @@ def timed_loop(scn, ctrl_name: str) -> SpeedResult:
     fric_ns = [0]
     apply_friction = backend._apply_friction
 
-    def timed_friction() -> None:  # instance-level wrapper: backend.step() calls it every physics step
+    def timed_friction() -> None:  # instance-level wrapper: backend.step() calls it each step or tick
         f0 = time.perf_counter_ns()
         apply_friction()
         fric_ns[0] += time.perf_counter_ns() - f0
@@ -114,75 +91,35 @@ def timed_loop(scn, ctrl_name: str) -> SpeedResult:
     clock = time.perf_counter_ns
     status = "ok"
     t_loop0 = clock()
-    for _ in range(n_ticks):
+    for _ in range(loop.n_ticks):
         a = clock()
-        reading = backend.read()
+        loop.sense()  # backend.read + tcp_pose
         b = clock()
-        t = reading.t - t_start
-        p, R = kin.tcp_pose(reading.q)
+        reason = loop.estimate()
         c = clock()
-        raw, filt = est.step(reading.wrench, R)
+        if reason:
+            status = "unstable"
+            break
+        loop.decide()
         d_ = clock()
-        if not (np.all(np.isfinite(raw)) and np.all(np.isfinite(reading.q))):
-            status = "unstable"
-            break
-        f_norm = float(np.linalg.norm(raw[:3]))
-        f_meas = -float(filt[2])
+        loop.solve_ik()
         e = clock()
-        s_path, h_ref = planner.update(t, ctl.contact)
-        f_d = f_d_of(t - planner.t_contact)
-        out = ctl.step(f_meas, f_d, h_ref)
-        n = nominal.normal(s_path)
-        base = nominal.point(s_path)
-        p_cmd = base + out.h_cmd * n
-        R_cmd = tool_rotation(nominal, s_path)
+        reason = loop.record()
         f = clock()
-        q_cmd = kin.ik_step(q_cmd, p_cmd, R_cmd)
-        g = clock()
-        i = trace.row()
-        tr = trace.data
-        tr["t"][i] = t
-        tr["wrench_raw"][i] = raw
-        tr["wrench_filt"][i] = filt
-        tr["wrench_world"][i, :3] = R @ filt[:3]
-        tr["wrench_world"][i, 3:] = R @ filt[3:]
-        tr["innovation"][i] = est.kalman.innovation
-        tr["f_meas"][i] = f_meas
-        tr["f_true"][i] = reading.f_true
-        tr["f_des"][i] = f_d
-        tr["s_w"][i] = (1.0, 1.0, out.s, 1.0, 1.0, 1.0)
-        tr["s_bin"][i] = out.s_bin
-        tr["q_b"][i] = out.q_b
-        tr["q_k"][i] = out.q_k
-        tr["h_pos"][i] = out.h_pos
-        tr["h_force"][i] = out.h_force
-        tr["h_cmd"][i] = out.h_cmd
-        tr["s_path"][i] = s_path
-        tr["tcp_pos"][i] = p
-        tr["tcp_quat"][i] = _quat(R)
-        tr["ref_pos"][i] = base + h_ref * n
-        tr["cmd_pos"][i] = p_cmd
-        tr["q"][i] = reading.q
-        tr["q_cmd"][i] = q_cmd
-        tr["contact"][i] = float(out.contact)
-        h = clock()
-        if f_norm > scn.safety.force_limit:
+        if reason:
             status = "unstable"
             break
-        backend.command(q_cmd)
         fr0 = fric_ns[0]
-        x0 = clock()
-        backend.step()
-        x1 = clock()
+        loop.actuate()
+        g = clock()
         fr = fric_ns[0] - fr0
-        mj = (x1 - x0) - fr
-        acc["sensing"] += b - a
-        acc["ik_kinematics"] += (c - b) + (g - f)
-        acc["estimator"] += d_ - c
-        acc["controller_path"] += f - e
-        acc["trace"] += h - g
+        acc["sensing"] += b - a  # includes the measured-pose FK (a few us)
+        acc["estimator"] += c - b
+        acc["controller_path"] += d_ - c
+        acc["ik_kinematics"] += e - d_
+        acc["trace"] += f - e
         acc["physics_friction"] += fr
-        acc["physics_mj_step"] += mj
+        acc["physics_mj_step"] += (g - f) - fr
     wall_ns = clock() - t_loop0
     ticks = trace.n
     tracked = sum(acc.values())

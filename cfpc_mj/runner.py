@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from . import model as scene_model
-from .backends.base import Backend, BackendError
+from .backends.base import Backend, BackendError, Reading
 from .backends.sim import SimBackend, nominal_surface
 from .controller import ControllerParams, ForcePositionController, preset
 from .estimator import KalmanParams, ToolParams, WrenchEstimator
@@ -57,6 +57,133 @@ def default_controller(scn: Scenario, name: str) -> ControllerParams:
     return preset(name, control_rate=scn.timing.control_rate, k_e_nominal=k_nom)
 
 
+class ControlLoop:
+    """One run's pipeline, stage by stage (each stage a method, so benchmarks can time them):
+
+        sense -> estimate -> decide -> solve_ik -> record -> actuate        (= `tick`)
+
+    Frames and units: see trace.py. The state of the tick in progress lives in attributes named
+    after what they hold; nothing is global.
+    """
+
+    def __init__(self, scn: Scenario, ctrl: ControllerParams, profile: str, backend: Backend,
+                 kalman: KalmanParams, tool: ToolParams, kinematics: Kinematics) -> None:
+        self.scn = scn
+        self.backend = backend
+        self.kin = kinematics
+        self.nominal = nominal_surface(scn)
+        self.planner = PathPlanner(scn.path)
+        self.f_d_of = ForceProfile(scn.profiles[profile])
+        self.est = WrenchEstimator(kalman, backend.control_dt, tool)
+        self.ctl = ForcePositionController(ctrl, backend.control_dt)
+        self.n_ticks = int(round(scn.timing.duration / backend.control_dt))
+        self.trace = Trace(capacity=self.n_ticks)
+        self.trace.meta = {
+            "scenario": scn.model_dump(mode="json"), "profile": profile, "controller": ctrl.to_dict(),
+            "kalman": kalman.__dict__, "tool": tool.__dict__, "control_dt": backend.control_dt,
+            "backend": type(backend).__name__,
+        }
+        s0, self.h0 = self.planner.update(0.0, False)
+        p0 = self.nominal.point(s0) + self.h0 * self.nominal.normal(s0)
+        self.q_start = kinematics.solve_ik(np.array(scene_model.HOME_Q), p0, tool_rotation(self.nominal, s0))
+        self.q_cmd = self.q_start.copy()
+        self.t_start = 0.0
+
+    def start(self) -> Reading:
+        """Bring the arm to the start pose, hold still and zero the sensor there (ZERO_TICKS ticks)."""
+        reading = self.backend.reset(self.q_start)
+        zero = []
+        for _ in range(ZERO_TICKS):
+            self.backend.command(self.q_cmd)
+            self.backend.step()
+            reading = self.backend.read()
+            zero.append(reading.wrench)
+        self.est.zero(np.array(zero[ZERO_TICKS // 2:]), self.kin.sensor_rotation(reading.q))
+        self.ctl.reset(self.h0)
+        self.t_start = reading.t
+        return reading
+
+    # -- the stages of one tick --------------------------------------------------------------------
+    def sense(self) -> None:
+        self.reading = self.backend.read()
+        self.t = self.reading.t - self.t_start
+        self.p, self.R = self.kin.tcp_pose(self.reading.q)
+
+    def estimate(self) -> str:
+        """Compensate and filter the wrench; returns a stop reason ('' to go on)."""
+        # the sensor frame is the tcp frame rotated by nothing (same body, identity site rotations)
+        self.raw, self.filt = self.est.step(self.reading.wrench, self.R)
+        if not (np.all(np.isfinite(self.raw)) and np.all(np.isfinite(self.reading.q))):
+            return f"non-finite state at t = {self.t:.3f} s"
+        self.f_meas = -float(self.filt[2])  # the surface pushes the tool along -z_tool: compressive > 0
+        return ""
+
+    def decide(self) -> None:
+        """Reference, desired force, controller, and the blended task-space command."""
+        self.s_path, self.h_ref = self.planner.update(self.t, self.ctl.contact)
+        self.f_d = self.f_d_of(self.t - self.planner.t_contact)
+        self.out = self.ctl.step(self.f_meas, self.f_d, self.h_ref)
+        self.n = self.nominal.normal(self.s_path)
+        self.base = self.nominal.point(self.s_path)
+        self.p_cmd = self.base + self.out.h_cmd * self.n
+        self.R_cmd = tool_rotation(self.nominal, self.s_path)
+
+    def solve_ik(self) -> None:
+        self.q_cmd = self.kin.ik_step(self.q_cmd, self.p_cmd, self.R_cmd)
+
+    def record(self) -> str:
+        """Write the tick into the trace; returns a stop reason if the force is over the safety limit."""
+        i = self.trace.row()
+        d, out, R, filt = self.trace.data, self.out, self.R, self.filt
+        d["t"][i] = self.t
+        d["wrench_raw"][i] = self.raw
+        d["wrench_filt"][i] = filt
+        d["wrench_world"][i, :3] = R @ filt[:3]
+        d["wrench_world"][i, 3:] = R @ filt[3:]
+        d["innovation"][i] = self.est.kalman.innovation
+        d["f_meas"][i] = self.f_meas
+        d["f_true"][i] = self.reading.f_true
+        d["f_des"][i] = self.f_d
+        d["s_w"][i] = (1.0, 1.0, out.s, 1.0, 1.0, 1.0)
+        d["s_bin"][i] = out.s_bin
+        d["q_b"][i] = out.q_b
+        d["q_k"][i] = out.q_k
+        d["h_pos"][i] = out.h_pos
+        d["h_force"][i] = out.h_force
+        d["h_cmd"][i] = out.h_cmd
+        d["s_path"][i] = self.s_path
+        d["tcp_pos"][i] = self.p
+        d["tcp_quat"][i] = _quat(R)
+        d["ref_pos"][i] = self.base + self.h_ref * self.n
+        d["cmd_pos"][i] = self.p_cmd
+        d["q"][i] = self.reading.q
+        d["q_cmd"][i] = self.q_cmd
+        d["contact"][i] = float(out.contact)
+        f_norm = float(np.linalg.norm(self.raw[:3]))
+        if f_norm > self.scn.safety.force_limit:
+            return (f"contact force {f_norm:.1f} N over the safety limit "
+                    f"{self.scn.safety.force_limit:.0f} N at t = {self.t:.3f} s")
+        return ""
+
+    def actuate(self) -> None:
+        self.backend.command(self.q_cmd)
+        self.backend.step()
+
+    def tick(self) -> str:
+        """One control tick; returns '' or the reason the run must stop (it is then unstable)."""
+        self.sense()
+        reason = self.estimate()
+        if reason:
+            return reason
+        self.decide()
+        self.solve_ik()
+        reason = self.record()
+        if reason:
+            return reason
+        self.actuate()
+        return ""
+
+
 def run(
     scn: Scenario,
     ctrl: ControllerParams,
@@ -75,100 +202,26 @@ def run(
     if profile not in scn.profiles:
         raise ValueError(f"scenario {scn.name!r} has no profile {profile!r}; it has: {', '.join(scn.profiles)}")
     backend = backend or SimBackend(scn)
-    dt = backend.control_dt
-    kin = kinematics or Kinematics()
-    nominal = nominal_surface(scn)
-    planner = PathPlanner(scn.path)
-    f_d_of = ForceProfile(scn.profiles[profile])
-    kalman = kalman or kalman_for(scn)
-    est = WrenchEstimator(kalman, dt, tool)
-    ctl = ForcePositionController(ctrl, dt)
-
-    n_ticks = int(round(scn.timing.duration / dt))
-    trace = Trace(capacity=n_ticks)
-    trace.meta = {
-        "scenario": scn.model_dump(mode="json"), "profile": profile, "controller": ctrl.to_dict(),
-        "kalman": kalman.__dict__, "tool": tool.__dict__, "control_dt": dt, "backend": type(backend).__name__,
-    }
+    loop = ControlLoop(scn, ctrl, profile, backend, kalman or kalman_for(scn), tool, kinematics or Kinematics())
+    trace = loop.trace
     result = RunResult(trace)
     t0_wall = time.perf_counter()
-
-    s0, h0 = planner.update(0.0, False)
-    R0 = tool_rotation(nominal, s0)
-    q_cmd = kin.solve_ik(np.array(scene_model.HOME_Q), nominal.point(s0) + h0 * nominal.normal(s0), R0)
-    reading = backend.reset(q_cmd)
     last_obs = 0
     for ob in observers:
         ob.on_start(trace)
     try:
-        zero = []
-        for _ in range(ZERO_TICKS):  # hold still and zero the sensor at the start pose
-            backend.command(q_cmd)
-            backend.step()
-            reading = backend.read()
-            zero.append(reading.wrench)
-        est.zero(np.array(zero[ZERO_TICKS // 2:]), kin.sensor_rotation(reading.q))
-        ctl.reset(h0)
-        t_start = reading.t
-        for _ in range(n_ticks):
-            reading = backend.read()
-            t = reading.t - t_start
-            p, R = kin.tcp_pose(reading.q)
-            raw, filt = est.step(reading.wrench, R)  # sensor frame == tcp frame (same body, no rotation)
-            if not (np.all(np.isfinite(raw)) and np.all(np.isfinite(reading.q))):
-                result.status, result.reason = "unstable", f"non-finite state at t = {t:.3f} s"
+        loop.start()
+        for _ in range(loop.n_ticks):
+            reason = loop.tick()
+            if reason:
+                result.status, result.reason = "unstable", reason
                 break
-            f_norm = float(np.linalg.norm(raw[:3]))
-            f_meas = -float(filt[2])  # the surface pushes the tool along -z_tool: compressive > 0
-            s_path, h_ref = planner.update(t, ctl.contact)
-            f_d = f_d_of(t - planner.t_contact)
-            out = ctl.step(f_meas, f_d, h_ref)
-            n = nominal.normal(s_path)
-            base = nominal.point(s_path)
-            p_cmd = base + out.h_cmd * n
-            R_cmd = tool_rotation(nominal, s_path)
-            q_cmd = kin.ik_step(q_cmd, p_cmd, R_cmd)
-
-            i = trace.row()
-            d = trace.data
-            d["t"][i] = t
-            d["wrench_raw"][i] = raw
-            d["wrench_filt"][i] = filt
-            d["wrench_world"][i, :3] = R @ filt[:3]
-            d["wrench_world"][i, 3:] = R @ filt[3:]
-            d["innovation"][i] = est.kalman.innovation
-            d["f_meas"][i] = f_meas
-            d["f_true"][i] = reading.f_true
-            d["f_des"][i] = f_d
-            d["s_w"][i] = (1.0, 1.0, out.s, 1.0, 1.0, 1.0)
-            d["s_bin"][i] = out.s_bin
-            d["q_b"][i] = out.q_b
-            d["q_k"][i] = out.q_k
-            d["h_pos"][i] = out.h_pos
-            d["h_force"][i] = out.h_force
-            d["h_cmd"][i] = out.h_cmd
-            d["s_path"][i] = s_path
-            d["tcp_pos"][i] = p
-            d["tcp_quat"][i] = _quat(R)
-            d["ref_pos"][i] = base + h_ref * n
-            d["cmd_pos"][i] = p_cmd
-            d["q"][i] = reading.q
-            d["q_cmd"][i] = q_cmd
-            d["contact"][i] = float(out.contact)
-
-            if f_norm > scn.safety.force_limit:
-                result.status = "unstable"
-                result.reason = (f"contact force {f_norm:.1f} N over the safety limit "
-                                 f"{scn.safety.force_limit:.0f} N at t = {t:.3f} s")
-                break
-            backend.command(q_cmd)
-            backend.step()
             if trace.n - last_obs >= observe_every:
                 for ob in observers:
                     ob.on_ticks(trace, last_obs, trace.n)
                 last_obs = trace.n
                 if progress:
-                    progress(trace.n / n_ticks)
+                    progress(trace.n / loop.n_ticks)
     except BackendError as exc:
         result.status, result.reason = "failed", str(exc)
     except KeyboardInterrupt:
@@ -178,7 +231,7 @@ def run(
         if trace.n > last_obs:
             for ob in observers:
                 ob.on_ticks(trace, last_obs, trace.n)
-        trace.meta.update(planner.phases())
+        trace.meta.update(loop.planner.phases())
         trace.meta["backend_events"] = list(getattr(backend, "events", []))
         trace.meta["status"] = result.status
         trace.meta["reason"] = result.reason
