@@ -175,3 +175,19 @@ def test_pool_matches_in_process(tmp_path: Path) -> None:
         assert p.status == a.status == "ok"
         assert json.dumps(p.metrics) == json.dumps(a.metrics)
     assert len((tmp_path / "results.jsonl").read_text().splitlines()) == 2
+
+
+def test_ray_local_matches_in_process(tmp_path: Path) -> None:
+    """With the optional Ray extra: the same cases on a local Ray instance give the same metrics."""
+    ray = pytest.importorskip("ray")
+    cases = matrix(["plane"], ["constant"], ["hfpc", "cfpc"], 1, duration=3.0)
+    try:
+        on_ray = bench.execute(cases, ray="local")
+    finally:
+        ray.shutdown()
+    alone = [bench.run_case(c) for c in cases]
+    key = {r.case: json.dumps(r.metrics) for r in alone}
+    assert len(on_ray) == len(cases)
+    for r in on_ray:
+        assert r.status == "ok"
+        assert json.dumps(r.metrics) == key[r.case]

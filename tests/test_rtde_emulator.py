@@ -328,7 +328,11 @@ def test_silent_listener_fails_fast_with_a_clear_error():
 
 
 CTRL_C_CLIENT = """
+import signal
 import sys
+# A process started from a background job inherits SIGINT ignored, and Python then installs no
+# KeyboardInterrupt handler: restore it, as in a terminal where the user presses Ctrl-C.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from cfpc_mj import runner
 from cfpc_mj.backends.rtde import RTDEBackend, RTDEParams
 from cfpc_mj.scenario import load_scenario
