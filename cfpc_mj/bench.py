@@ -615,16 +615,8 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
     con.print(f"wrote {out}/summary.json, summary.md, comparison.png, results.jsonl")
 
 
-def bench_main(surfaces: Sequence[str] | None = None, controllers: Sequence[str] | None = None,
-               profiles: Sequence[str] | None = None, seeds: int = DEFAULT_SEEDS, jobs: int = 2,
-               out: str | Path = "runs/bench", ray: str | None = None,
-               duration: float | None = None) -> int:
-    """`cfpc-bench bench`: run the matrix with a progress bar and print the summary table. Returns an
-    exit code: 0 when every case ran ok, 1 when some failed (the summary is written either way), 2
-    when --ray was asked for without Ray."""
-    cases = matrix(surfaces or DEFAULT_SURFACES, profiles or DEFAULT_PROFILES,
-                   controllers or DEFAULT_CONTROLLERS, seeds, duration)
-    out = Path(out)
+def _run_and_report(cases: Sequence[Case], out: Path, jobs: int, ray: str | None) -> int:
+    """Run cases with a progress bar, print the summary; exit code 0 all ok, 1 some failed, 2 no Ray."""
     try:
         _require_ray(ray)
         summary = _progress_run(cases, lambda cb: bench(cases, out, jobs=jobs, ray=ray, on_result=cb))
@@ -636,6 +628,18 @@ def bench_main(surfaces: Sequence[str] | None = None, controllers: Sequence[str]
         return 2
     _print_summary(summary, out)
     return 0 if summary["meta"]["n_failed"] == 0 else 1
+
+
+def bench_main(surfaces: Sequence[str] | None = None, controllers: Sequence[str] | None = None,
+               profiles: Sequence[str] | None = None, seeds: int = DEFAULT_SEEDS, jobs: int = 2,
+               out: str | Path = "runs/bench", ray: str | None = None,
+               duration: float | None = None) -> int:
+    """`cfpc-bench bench`: run the matrix with a progress bar and print the summary table. Returns an
+    exit code: 0 when every case ran ok, 1 when some failed (the summary is written either way), 2
+    when --ray was asked for without Ray."""
+    cases = matrix(surfaces or DEFAULT_SURFACES, profiles or DEFAULT_PROFILES,
+                   controllers or DEFAULT_CONTROLLERS, seeds, duration)
+    return _run_and_report(cases, Path(out), jobs, ray)
 
 
 def sweep_main(param: str, values: Sequence[float], surfaces: Sequence[str] | None = None,
@@ -651,18 +655,7 @@ def sweep_main(param: str, values: Sequence[float], surfaces: Sequence[str] | No
         Console(stderr=True).print(f"[red]unknown sweep parameter {param!r}; allowed: "
                                    f"{', '.join(SWEEP_PARAMS)}[/red]")
         return 2
-    out = Path(out)
-    try:
-        _require_ray(ray)
-        summary = _progress_run(cases, lambda cb: bench(cases, out, jobs=jobs, ray=ray, on_result=cb))
-    except RayUnavailable as exc:
-        from rich.console import Console
-        from rich.markup import escape
-
-        Console(stderr=True).print(f"[red]{escape(str(exc))}[/red]")
-        return 2
-    _print_summary(summary, out)
-    return 0 if summary["meta"]["n_failed"] == 0 else 1
+    return _run_and_report(cases, Path(out), jobs, ray)
 
 
 def compare_main(baseline: str | Path, new: str | Path, tolerance: float = 0.10) -> int:
