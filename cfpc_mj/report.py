@@ -239,6 +239,8 @@ class Plan:
     stab_k_e: tuple[float, ...] = (5.0e3, 2.0e4, 1.0e5)
     stab_mult: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2, 0.4, 1.0, 1.5)
     ablation_surfaces: tuple[str, ...] = SURFACES
+    front_k_e: tuple[float, ...] = (5.0e3, 2.0e4, 1.0e5)
+    front_scale: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0, 8.0)
     sens: dict[str, tuple[float, ...]] = field(default_factory=lambda: {
         "f_lim": (2.5, 5.0, 10.0, 15.0, 20.0),
         "lam": (0.3, 1.0, 3.0, 10.0),
@@ -253,7 +255,7 @@ class Plan:
     def quick(cls) -> Plan:
         """Every sweep shrunk: plane only, short runs, two points per axis (a smoke test, < 60 s)."""
         return cls(surfaces=("plane",), duration=6.0, s_end=-0.03, short=4.5, grind_seeds=(0,), stab_k_e=(2.0e4,),
-                   stab_mult=(0.2, 1.5), ablation_surfaces=("plane",),
+                   stab_mult=(0.2, 1.5), ablation_surfaces=("plane",), front_k_e=(2.0e4,), front_scale=(1.0, 4.0),
                    sens={"f_lim": (5.0, 20.0), "k_e": (5.0e3, 1.0e5), "control_rate": (125.0, 500.0)})
 
 
@@ -315,6 +317,13 @@ def plan_jobs(plan: Plan) -> list[Job]:
             jobs.append(Job(f"stab/k_e={k_e:g}/x{mult:g}", "plane", "constant", "cfpc", 0,
                             (("timing.duration", plan.short + 1.0), ("surface.k_e", k_e),
                              ("path.dwell", 2.5)), selection="binary", ctrl=(("beta_mult", mult),)))
+    for k_e in plan.front_k_e:
+        for c in ("hfpc", "cfpc"):
+            for scale in plan.front_scale:
+                # each preset's own law with its adaptation rate scaled: overshoot against settling time
+                jobs.append(Job(f"front/k_e={k_e:g}/{c}/x{scale:g}", "plane", "constant", c, 0,
+                                (("timing.duration", 6.5), ("surface.k_e", k_e), ("path.dwell", 3.0)),
+                                ctrl=(("beta_scale", scale),)))
     for param, values in plan.sens.items():
         ctrls = ("cfpc",) if param in ("f_lim", "lam") else ("cfpc", "hfpc")
         for v in values:
@@ -327,18 +336,22 @@ def plan_jobs(plan: Plan) -> list[Job]:
 
 
 def _resolve_beta(jobs: list[Job]) -> list[Job]:
-    """Turn the stability jobs' beta multiples into beta values with eq. 33 for their k_e and rate."""
+    """Turn beta multiples into beta values: `beta_mult` of the eq. 33 bound for the job's k_e and rate
+    (stability map), `beta_scale` of the preset's own beta (overshoot-settling front)."""
     from .impedance import beta_max
 
     out = []
     for j in jobs:
         d = dict(j.ctrl)
-        if "beta_mult" in d:
+        if "beta_mult" in d or "beta_scale" in d:
             scn = build_scenario(j)
             base = build_controller(Job(j.key, j.surface, j.profile, j.controller, j.seed, j.scenario), scn)
             imp = base.impedance
-            bmax = beta_max(imp.m, imp.b, imp.k, scn.surface.k_e, 1.0 / scn.timing.control_rate)
-            d = {"beta": d.pop("beta_mult") * bmax}
+            if "beta_mult" in d:
+                bmax = beta_max(imp.m, imp.b, imp.k, scn.surface.k_e, 1.0 / scn.timing.control_rate)
+                d = {"beta": d.pop("beta_mult") * bmax}
+            else:
+                d = {"beta": d.pop("beta_scale") * imp.beta}
             j = Job(j.key, j.surface, j.profile, j.controller, j.seed, j.scenario, j.selection, j.force_law,
                     tuple(d.items()), j.save, j.grind)
         out.append(j)
@@ -763,6 +776,56 @@ def _claims(res: dict[str, JobResult], plan: Plan, grind: dict[str, float], stab
                       _table(["paper's claim", "our number", "verdict"], rows), ""])
 
 
+def _sec_front(res: dict[str, JobResult], plan: Plan, out: Path) -> tuple[str, dict[float, dict[str, float]]]:
+    """Overshoot against settling time, each preset's adaptation rate scaled: the comparison that is
+    honest when both controllers can be tuned under 2% (a front, not a point)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows, best = [], {}
+    fig, axes = plt.subplots(1, len(plan.front_k_e), figsize=(4.2 * len(plan.front_k_e), 3.8), squeeze=False)
+    for ax, k_e in zip(axes[0], plan.front_k_e, strict=True):
+        best[k_e] = {}
+        for c, marker in (("hfpc", "s"), ("cfpc", "o")):
+            pts = []
+            for scale in plan.front_scale:
+                r = res.get(f"front/k_e={k_e:g}/{c}/x{scale:g}")
+                os_, ts = _m(r, "overshoot_pct"), _m(r, "settling_time")
+                rows.append([f"{k_e:g}", CONTROLLER_LABELS[c], f"x{scale:g}", _f(os_, 2), _f(ts, 2), _status(r)])
+                if np.isfinite(os_) and np.isfinite(ts):
+                    pts.append((ts, os_))
+            ok = [ts for ts, os_ in pts if os_ < NO_OVERSHOOT_PCT]
+            best[k_e][c] = min(ok) if ok else float("nan")
+            if pts:  # joined in order of increasing beta: the tuning path
+                xs, ys = zip(*pts, strict=True)
+                ax.plot(xs, ys, marker=marker, label=CONTROLLER_LABELS[c].split(" (")[0] + " (beta x0.5 ... x8)")
+        ax.axhline(NO_OVERSHOOT_PCT, color="grey", lw=0.8, ls="--")
+        ax.set_yscale("symlog", linthresh=2.0)  # linear below the 2% line, logarithmic above
+        ax.set_ylim(bottom=0.0)
+        ax.set_title(f"k_e = {k_e:g} N/m")
+        ax.set_xlabel("settling time (s)")
+        ax.set_ylabel("overshoot, true force (%)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    (out / "fig").mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "fig" / "front.png", dpi=100)
+    plt.close(fig)
+    summary = [[f"{k:g}", _f(v.get("hfpc"), 2), _f(v.get("cfpc"), 2)] for k, v in best.items()]
+    text = "\n".join([
+        "## 8. Overshoot against settling time (each preset's adaptation rate scaled)", "",
+        "With a bumpless switch both controllers can be tuned under 2%, so one tuning point says little: "
+        "here each preset keeps its own law (m, b, k) and selection and its beta is scaled, on the plane at "
+        "three stiffnesses (constant 10 N, 3 s dwell, seed 0). The fastest settling reachable under 2% "
+        "overshoot is the figure of merit (on this grid of beta, a factor 2 apart).", "",
+        _table(["k_e N/m", "fastest settling under 2%, HFPC (s)", "fastest settling under 2%, CFPC (s)"], summary), "",
+        _table(["k_e N/m", "controller", "beta scale", "overshoot % (true)", "settling s", "status"], rows), "",
+        "![front](fig/front.png)", ""])
+    return text, best
+
+
 # -- entry points ------------------------------------------------------------------------------------
 def make_report(out_dir: str | Path, jobs: int = 2, quick: bool = False, plan: Plan | None = None,
                 progress: Callable[[int, int, JobResult], None] | None = None) -> Path:
@@ -783,6 +846,7 @@ def make_report(out_dir: str | Path, jobs: int = 2, quick: bool = False, plan: P
     s5 = _sec_ablation(res, plan)
     s6, _ = _sec_sensitivity(res, plan, out)
     s7 = _claims(res, plan, grind, stab)
+    s8, _ = _sec_front(res, plan, out)
     n_bad = sum(r.status == "failed" for r in res.values())
     head = "\n".join([
         "# CFPC vs HFPC: reproduction of the paper's evaluation", "",
@@ -791,11 +855,11 @@ def make_report(out_dir: str | Path, jobs: int = 2, quick: bool = False, plan: P
         "hardware; grinding numbers come from a removal model. Forces N, lengths m unless stated, overshoot "
         "on the true contact force.", "",
         "Contents: 1 simulations (Figs. 4-6 style), 2 tracking tables, 3 grinding, 4 stability map, "
-        "5 ablation, 6 sensitivity and operating envelope, 7 claims table.", ""])
+        "5 ablation, 6 sensitivity and operating envelope, 7 claims table, 8 overshoot-settling front.", ""])
     failed = [f"- `{k}`: {r.reason}" for k, r in sorted(res.items()) if r.status == "failed"]
     tail = ["## Runs that failed to run", "", *failed, ""] if failed else []
     report = out / "report.md"
-    report.write_text("\n".join([head, s7, s1, s2, s3, s4, s5, s6, *tail]))
+    report.write_text("\n".join([head, s7, s1, s2, s3, s4, s5, s6, s8, *tail]))
     return report
 
 
