@@ -751,7 +751,7 @@ def _claims(res: dict[str, JobResult], plan: Plan, grind: dict[str, float], stab
                  "holds" if rv_c < rv_h else "does not hold"])
     sse = [abs(_m(res.get(f"track/{s}/constant/cfpc"), "steady_state_error")) for s in plan.surfaces]
     rows.append(["Zero steady-state force error for a step (adaptive impedance)",
-                 f"CFPC worst |mean error| over the last 0.3 s of the dwell: "
+                 f"CFPC worst abs(mean error) over the last 0.3 s of the dwell: "
                  f"{_f(max(sse) if sse else float('nan'), 3)} N",
                  "holds" if sse and max(sse) < 0.1 else "does not hold"])
     ra_h, ra_c = grind.get("ra_hfpc", float("nan")), grind.get("ra_cfpc", float("nan"))
