@@ -95,6 +95,21 @@ class WrenchKalman:
         self.x = np.zeros(12)
         self.innovation = np.zeros(6)
 
+    def output_noise_std(self, channel: int = 2, taps: int = 2000) -> float:
+        """Std of the steady-state filter's output (N or N m) for white measurement noise of the
+        configured std on one channel: sqrt(sum h_k^2) x r, h the filter's impulse response."""
+        i = channel
+        A2 = self.A[np.ix_([i, i + 6], [i, i + 6])]
+        K2 = self.K_ss[[i, i + 6], i]
+        x = np.zeros(2)
+        energy, y = 0.0, 1.0  # unit impulse on the measurement at k = 0
+        for _ in range(taps):
+            pred = A2 @ x
+            x = pred + K2 * (y - pred[0])
+            energy += x[0] ** 2
+            y = 0.0
+        return float(np.sqrt(energy * self.R[i, i]))
+
     def reset(self, w0: np.ndarray) -> None:
         """Start at wrench w0 with zero rate (and the steady-state covariance)."""
         self.x = np.concatenate([np.asarray(w0, dtype=float), np.zeros(6)])

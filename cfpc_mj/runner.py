@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import mujoco
@@ -18,7 +18,7 @@ from . import model as scene_model
 from .backends.base import Backend, BackendError, Reading
 from .backends.sim import SimBackend, nominal_surface
 from .controller import ControllerParams, ForcePositionController, preset
-from .estimator import KalmanParams, ToolParams, WrenchEstimator
+from .estimator import KalmanParams, ToolParams, WrenchEstimator, WrenchKalman
 from .kinematics import Kinematics
 from .path import ForceProfile, PathPlanner, tool_rotation
 from .scenario import Scenario
@@ -52,9 +52,19 @@ def kalman_for(scn: Scenario) -> KalmanParams:
                         meas_std_torque=max(scn.sensor.noise_torque, 0.002))
 
 
+#: Contact threshold in standard deviations of the filtered force noise (one-sided 5 sigma, with the
+#: 2-tick debounce: a false trigger about once in 1e6 ticks), and never below 1 N.
+CONTACT_SIGMAS = 5.0
+CONTACT_MIN_N = 1.0
+
+
 def default_controller(scn: Scenario, name: str) -> ControllerParams:
+    """The preset `name` for this scenario: nominal stiffness from the scenario's uncertainty, beta
+    scaled to the control rate, and the contact threshold above the filtered sensor noise."""
     k_nom = scn.surface.k_e * scn.surface.k_e_nominal_factor
-    return preset(name, control_rate=scn.timing.control_rate, k_e_nominal=k_nom)
+    p = preset(name, control_rate=scn.timing.control_rate, k_e_nominal=k_nom)
+    noise = WrenchKalman(kalman_for(scn), 1.0 / scn.timing.control_rate).output_noise_std(2)
+    return replace(p, f_on=max(CONTACT_MIN_N, CONTACT_SIGMAS * noise))
 
 
 class ControlLoop:

@@ -95,3 +95,17 @@ def test_control_at_125_hz_works():
     m = compute_metrics(r.trace, r.status)
     assert r.status == "ok" and r.trace.n == 7 * 125
     assert m.overshoot_pct < 5.0 and abs(m.steady_state_error) < 0.3
+
+
+def test_contact_threshold_rises_with_sensor_noise_so_noise_never_triggers_it():
+    base = _short("plane")
+    d = base.model_dump()
+    d["sensor"].update(noise_force=1.0, noise_torque=0.025)  # 5x the default noise
+    scn = type(base).model_validate(d)
+    ctrl = default_controller(scn, "cfpc")
+    assert ctrl.f_on > 1.0  # 5 sigma of the filtered noise
+    assert default_controller(base, "cfpc").f_on == 1.0  # default noise: the 1 N floor
+    r = run(scn, ctrl)
+    m = compute_metrics(r.trace, r.status)
+    assert r.trace.meta["t_contact_detected"] >= m.t_first_contact - 0.01  # not before the tool touches
+    assert m.overshoot_pct < 2.0
