@@ -359,6 +359,15 @@ def _resolve_beta(jobs: list[Job]) -> list[Job]:
 
 
 # -- formatting --------------------------------------------------------------------------------------
+def _save_figure(fig: Any, out: Path, name: str, dpi: int) -> None:
+    """Write a matplotlib figure to out/fig/name and close it."""
+    import matplotlib.pyplot as plt
+
+    (out / "fig").mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "fig" / name, dpi=dpi)
+    plt.close(fig)
+
+
 def _f(x: Any, digits: int = 2) -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "n/a"
@@ -524,9 +533,7 @@ def _sec_grinding(res: dict[str, JobResult], plan: Plan, out: Path) -> tuple[str
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    (out / "fig").mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "fig" / "grinding.png", dpi=120)
-    plt.close(fig)
+    _save_figure(fig, out, "grinding.png", dpi=120)
     lines = ["## 3. Grinding at 10 N (removal model)", "",
              "Plane, constant 10 N profile, one pass; removal computed from each run's true contact force by "
              "grinding.py (Preston's law on a rigid flat patch over a Winkler layer; a model, not a "
@@ -590,9 +597,7 @@ def _sec_stability(res: dict[str, JobResult], plan: Plan, out: Path) -> tuple[st
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    (out / "fig").mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "fig" / "stability.png", dpi=120)
-    plt.close(fig)
+    _save_figure(fig, out, "stability.png", dpi=120)
     onset_rows = [[f"{k:g}", f"{onset[k]:g}" if k in onset else f"> {max(plan.stab_mult):g}"]
                   for k in plan.stab_k_e]
     text = "\n".join([
@@ -683,9 +688,7 @@ def _sec_sensitivity(res: dict[str, JobResult], plan: Plan, out: Path) -> tuple[
     for ax in axes.ravel()[len(params):]:
         ax.axis("off")
     fig.tight_layout()
-    (out / "fig").mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "fig" / "sensitivity.png", dpi=110)
-    plt.close(fig)
+    _save_figure(fig, out, "sensitivity.png", dpi=110)
     for c in ("cfpc", "hfpc"):
         r = res.get(f"sens/rate125_slow=0.0075/{c}")
         if r is not None:
@@ -810,9 +813,7 @@ def _sec_front(res: dict[str, JobResult], plan: Plan, out: Path) -> tuple[str, d
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    (out / "fig").mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "fig" / "front.png", dpi=100)
-    plt.close(fig)
+    _save_figure(fig, out, "front.png", dpi=100)
     summary = [[f"{k:g}", _f(v.get("hfpc"), 2), _f(v.get("cfpc"), 2)] for k, v in best.items()]
     text = "\n".join([
         "## 8. Overshoot against settling time (each preset's adaptation rate scaled)", "",

@@ -61,9 +61,21 @@ CMD_STOP_SCRIPT = 255
 REALTIME_CMDS = frozenset({24, 11, 9, 10, 6, 25, 26, 27, 38, 58, 66, 67, 68, 69, 70, 71})
 
 
+def _pace(deadline: float) -> float:
+    """Sleep until `deadline` (time.monotonic s); returns the next loop's base time. More than 50 ms
+    late, the schedule restarts from now instead of bursting to catch up."""
+    delay = deadline - time.monotonic()
+    if delay > 0:
+        time.sleep(delay)
+    elif delay < -0.05:
+        return time.monotonic()
+    return deadline
+
+
 # --------------------------------------------------------------------------------------------------
 # The simulated arm
 # --------------------------------------------------------------------------------------------------
+
 @dataclass
 class ArmState:
     """One physics sample. t (s), q (rad), qd (rad/s), q_target (rad), tcp_pose [x y z rx ry rz]
@@ -272,12 +284,7 @@ class Controller:
                 if spiking:
                     s.wrench_raw = s.wrench_raw + np.array([0, 0, f.spike_force, 0, 0, 0])
                 self.state = s
-            next_t += dt
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -0.05:
-                next_t = time.monotonic()
+            next_t = _pace(next_t + dt)
 
     # --- outputs -----------------------------------------------------------------------------------
     def outputs(self) -> dict[str, object]:
@@ -493,12 +500,7 @@ class Emulator:
                     conn.send(P.pack(P.DATA_PACKAGE, recipe.pack(values)))
                 except OSError:
                     return
-            next_t += period
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -0.05:
-                next_t = time.monotonic()
+            next_t = _pace(next_t + period)
 
     # --- dashboard ---------------------------------------------------------------------------------
     def _serve_dashboard(self, conn: _Conn) -> None:
