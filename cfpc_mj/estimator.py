@@ -13,7 +13,7 @@ import numpy as np
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
 
-GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s^2, world
+GRAVITY_Z = -9.81  # m/s^2, world z (gravity has no other component)
 
 
 @dataclass(frozen=True)
@@ -35,15 +35,16 @@ class GravityCompensator:
     def __init__(self, tool: ToolParams = ToolParams()) -> None:
         self.tool = tool
         self.bias = np.zeros(6)
-        self._com = np.asarray(tool.com, dtype=float)
 
     def gravity_wrench(self, R_ws: np.ndarray) -> np.ndarray:
         """Wrench of the tool's weight about the sensor origin, sensor frame."""
-        f = self.tool.mass * (R_ws.T @ GRAVITY)
-        c = self._com
-        # the cross product c x f written out: np.cross costs ~60 us a call, this ~2 us
-        return np.array([f[0], f[1], f[2],
-                         c[1] * f[2] - c[2] * f[1], c[2] * f[0] - c[0] * f[2], c[0] * f[1] - c[1] * f[0]])
+        # f = m R^T g with g along world z only: m g_z times the third row of R. Written out on floats
+        # (with c x f) because this runs every tick and numpy costs ~1 us a call on 3-vectors.
+        mg = self.tool.mass * GRAVITY_Z
+        r0, r1, r2 = R_ws[2].tolist()
+        fx, fy, fz = mg * r0, mg * r1, mg * r2
+        cx, cy, cz = self.tool.com
+        return np.array([fx, fy, fz, cy * fz - cz * fy, cz * fx - cx * fz, cx * fy - cy * fx])
 
     def zero(self, readings: np.ndarray, R_ws: np.ndarray) -> None:
         """Zero the sensor from readings (k x 6) taken at rest, free of contact, at rotation R_ws."""

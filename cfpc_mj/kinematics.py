@@ -19,6 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from . import model as scene_model
 
@@ -77,9 +78,10 @@ class Kinematics:
 
     def tcp_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """TCP position (m, world) and rotation matrix (world <- tcp) at joint angles q (rad)."""
-        self._update(q)
-        oMf = self.data.oMf[self.tcp_id]
-        return oMf.translation.copy(), oMf.rotation.copy()
+        pin.forwardKinematics(self.model, self.data, q)
+        # one conversion of the 4x4 pose (each Pinocchio -> numpy conversion costs ~0.5 us)
+        H = pin.updateFramePlacement(self.model, self.data, self.tcp_id).homogeneous
+        return H[:3, 3], H[:3, :3]
 
     def sensor_rotation(self, q: np.ndarray) -> np.ndarray:
         """Rotation world <- F/T sensor frame at q."""
@@ -102,15 +104,18 @@ class Kinematics:
         """One damped least-squares step from q towards the TCP pose (p_des, R_des); returns new q."""
         # one kinematics pass gives both the pose and the Jacobian (this runs every control tick)
         pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacement(self.model, self.data, self.tcp_id)
-        oMf = self.data.oMf[self.tcp_id]
-        err = np.concatenate([p_des - oMf.translation, pin.log3(R_des @ oMf.rotation.T)])
+        H = pin.updateFramePlacement(self.model, self.data, self.tcp_id).homogeneous
+        err = np.concatenate([p_des - H[:3, 3], pin.log3(R_des @ H[:3, :3].T)])
         J = pin.getFrameJacobian(self.model, self.data, self.tcp_id, pin.LOCAL_WORLD_ALIGNED)
-        dq = J.T @ np.linalg.solve(J @ J.T + self._damp_eye, self.ik.gain * err)
-        step = np.max(np.abs(dq))
+        A = J @ J.T + self._damp_eye
+        # J J^T + lambda^2 I is symmetric positive definite: LAPACK's Cholesky solve, called directly,
+        # costs ~2 us against ~9 us for np.linalg.solve's wrapper on a 6 x 6 system
+        _, x, info = lapack.dposv(A, self.ik.gain * err)
+        dq = J.T @ (x if info == 0 else np.linalg.solve(A, self.ik.gain * err))
+        step = max(map(abs, dq.tolist()))  # ndarray.max's Python wrapper costs more than this on 6 values
         if step > self.ik.max_step:
             dq *= self.ik.max_step / step
-        return np.clip(q + dq, self.q_lower, self.q_upper)
+        return np.minimum(np.maximum(q + dq, self.q_lower), self.q_upper)
 
     def solve_ik(self, q0: np.ndarray, p_des: np.ndarray, R_des: np.ndarray, iters: int = 200,
                  tol: float = 1e-10) -> np.ndarray:

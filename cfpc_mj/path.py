@@ -8,6 +8,9 @@ a surface that is lower than believed).
 
 from __future__ import annotations
 
+import bisect
+import math
+
 import numpy as np
 
 from .scenario import PathCfg, ProfileCfg
@@ -26,12 +29,12 @@ class PathPlanner:
     def update(self, t: float, contact: bool) -> tuple[float, float]:
         """Reference path coordinate s (m) and height h (m) at time t (s) given the contact state."""
         c = self.cfg
-        if contact and np.isnan(self.t_contact):
+        if contact and math.isnan(self.t_contact):
             self.t_contact = t
             self.t_traverse = t + c.dwell
             self.t_end = self.t_traverse + (c.s_end - c.s_start) / c.traverse_speed
         h = max(c.start_height - self._approach_distance(t), -c.approach_depth)
-        if np.isnan(self.t_contact) or t < self.t_traverse:
+        if math.isnan(self.t_contact) or t < self.t_traverse:
             return c.s_start, h
         return min(c.s_start + c.traverse_speed * (t - self.t_traverse), c.s_end), h
 
@@ -54,25 +57,35 @@ class ForceProfile:
 
     def __init__(self, cfg: ProfileCfg) -> None:
         self.cfg = cfg
-        self._t = np.array([k[0] for k in cfg.knots])
-        self._f = np.array([k[1] for k in cfg.knots])
+        self._t = [float(k[0]) for k in cfg.knots]
+        self._f = [float(k[1]) for k in cfg.knots]
+
+    def _interp(self, tau: float) -> float:
+        """Piecewise-linear f(tau) through the knots, held constant outside them (as np.interp, on
+        floats: this runs every tick)."""
+        t, f = self._t, self._f
+        if tau <= t[0]:
+            return f[0]
+        if tau >= t[-1]:
+            return f[-1]
+        j = bisect.bisect_right(t, tau) - 1
+        return f[j] + (f[j + 1] - f[j]) / (t[j + 1] - t[j]) * (tau - t[j])
 
     def __call__(self, tau: float) -> float:
         """f_d at tau seconds after contact (tau < 0 or NaN: before contact, the first knot)."""
         if not tau >= 0:  # NaN-safe
-            return float(self._f[0])
-        f = float(np.interp(tau, self._t, self._f))
+            return self._f[0]
+        f = self._interp(tau)
         sine = self.cfg.sine
         if sine is not None and tau >= sine.start:
-            f += sine.amplitude * np.sin(2 * np.pi * sine.freq_hz * (tau - sine.start))
+            f += sine.amplitude * math.sin(2 * math.pi * sine.freq_hz * (tau - sine.start))
         return f
 
 
 def tool_rotation(surface: SurfaceGeometry, s: float) -> np.ndarray:
     """Tool orientation (world <- tool) normal to the surface at s: z into the surface, x along +s."""
-    z = -surface.normal(s)
-    x = surface.tangent(s)
-    y = np.array([z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]])  # z x x
-    R = np.empty((3, 3))
-    R[:, 0], R[:, 1], R[:, 2] = x, y, z
-    return R
+    nx, ny, nz = surface.normal_xyz(s)
+    zx, zy, zz = -nx, -ny, -nz
+    xx, xy, xz = nz, 0.0, -nx  # the tangent (surfaces curve in the world x-z plane only)
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx  # y = z x x
+    return np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])

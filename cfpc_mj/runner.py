@@ -6,6 +6,7 @@ an unstable run (NaN, force over the safety limit) stops with `status = 'unstabl
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -123,7 +124,8 @@ class ControlLoop:
         """Compensate and filter the wrench; returns a stop reason ('' to go on)."""
         # the sensor frame is the tcp frame rotated by nothing (same body, identity site rotations)
         self.raw, self.filt = self.est.step(self.reading.wrench, self.R)
-        if not (np.all(np.isfinite(self.raw)) and np.all(np.isfinite(self.reading.q))):
+        # one float check for both (NaN and inf propagate through the sum; ~10x cheaper than np.isfinite)
+        if not math.isfinite(sum(self.raw.tolist()) + sum(self.reading.q.tolist())):
             return f"non-finite state at t = {self.t:.3f} s"
         self.f_meas = -float(self.filt[2])  # the surface pushes the tool along -z_tool: compressive > 0
         return ""
@@ -133,43 +135,35 @@ class ControlLoop:
         self.s_path, self.h_ref = self.planner.update(self.t, self.ctl.contact)
         self.f_d = self.f_d_of(self.t - self.planner.t_contact)
         self.out = self.ctl.step(self.f_meas, self.f_d, self.h_ref)
-        self.n = self.nominal.normal(self.s_path)
-        self.base = self.nominal.point(self.s_path)
-        self.p_cmd = self.base + self.out.h_cmd * self.n
+        # nominal surface point and normal (world) as floats: 3-vector numpy costs more than the math
+        self.base = self.nominal.point_xyz(self.s_path)
+        self.n = self.nominal.normal_xyz(self.s_path)
+        self.p_cmd = self._along_normal(self.out.h_cmd)
         self.R_cmd = tool_rotation(self.nominal, self.s_path)
+
+    def _along_normal(self, h: float) -> np.ndarray:
+        """The point at height h (m) above the nominal surface point of this tick (world, m)."""
+        (bx, by, bz), (nx, ny, nz) = self.base, self.n
+        return np.array([bx + h * nx, by + h * ny, bz + h * nz])
 
     def solve_ik(self) -> None:
         self.q_cmd = self.kin.ik_step(self.q_cmd, self.p_cmd, self.R_cmd)
 
     def record(self) -> str:
         """Write the tick into the trace; returns a stop reason if the force is over the safety limit."""
-        i = self.trace.row()
-        d, out, R, filt = self.trace.data, self.out, self.R, self.filt
-        d["t"][i] = self.t
-        d["wrench_raw"][i] = self.raw
-        d["wrench_filt"][i] = filt
-        d["wrench_world"][i, :3] = R @ filt[:3]
-        d["wrench_world"][i, 3:] = R @ filt[3:]
-        d["innovation"][i] = self.est.kalman.innovation
-        d["f_meas"][i] = self.f_meas
-        d["f_true"][i] = self.reading.f_true
-        d["f_des"][i] = self.f_d
-        d["s_w"][i] = (1.0, 1.0, out.s, 1.0, 1.0, 1.0)
-        d["s_bin"][i] = out.s_bin
-        d["q_b"][i] = out.q_b
-        d["q_k"][i] = out.q_k
-        d["h_pos"][i] = out.h_pos
-        d["h_force"][i] = out.h_force
-        d["h_cmd"][i] = out.h_cmd
-        d["s_path"][i] = self.s_path
-        d["tcp_pos"][i] = self.p
-        d["tcp_quat"][i] = _quat(R)
-        d["ref_pos"][i] = self.base + self.h_ref * self.n
-        d["cmd_pos"][i] = self.p_cmd
-        d["q"][i] = self.reading.q
-        d["q_cmd"][i] = self.q_cmd
-        d["contact"][i] = float(out.contact)
-        f_norm = float(np.linalg.norm(self.raw[:3]))
+        out, rd = self.out, self.reading
+        raw = self.raw.tolist()
+        # the filtered force and torque rotated to the world in one product: R [f t] (3 x 2)
+        world = (self.R @ self.filt.reshape(2, 3).T).T.ravel()
+        ref = self._along_normal(self.h_ref)
+        # one row, channels in trace.CHANNELS order (one buffer write instead of 23 array writes)
+        self.trace.write_row(
+            [self.t] + raw + self.filt.tolist() + world.tolist() + self.est.kalman.innovation.tolist()
+            + [self.f_meas, rd.f_true, self.f_d, 1.0, 1.0, out.s, 1.0, 1.0, 1.0, out.s_bin, out.q_b, out.q_k,
+               out.h_pos, out.h_force, out.h_cmd, self.s_path]
+            + self.p.tolist() + _quat(self.R).tolist() + ref.tolist() + self.p_cmd.tolist()
+            + rd.q.tolist() + self.q_cmd.tolist() + [float(out.contact)])
+        f_norm = math.sqrt(raw[0] * raw[0] + raw[1] * raw[1] + raw[2] * raw[2])
         if f_norm > self.scn.safety.force_limit:
             return (f"contact force {f_norm:.1f} N over the safety limit "
                     f"{self.scn.safety.force_limit:.0f} N at t = {self.t:.3f} s")
@@ -256,5 +250,5 @@ def run(
 def _quat(R: np.ndarray) -> np.ndarray:
     """(w, x, y, z) of a rotation matrix."""
     q = np.empty(4)
-    mujoco.mju_mat2Quat(q, R.ravel())
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
     return q

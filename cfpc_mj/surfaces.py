@@ -13,7 +13,8 @@ phi being the angle between the normal and the mount axis.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -46,47 +47,64 @@ class SurfaceGeometry:
     half_width: float = 0.08
     half_length: float = 0.15
 
+    def __post_init__(self) -> None:
+        # Floats precomputed once: point/normal run every control tick, and numpy costs ~1 us a call on
+        # 3-vectors (frozen dataclass: set through object.__setattr__; not fields, not in eq or repr).
+        ax, ay, az = self._mount_axis_xyz()
+        ox, oy, oz = (float(v) for v in self.origin)
+        object.__setattr__(self, "_axis", (ax, ay, az))
+        object.__setattr__(self, "_base_xyz", (ox + self.offset * ax, oy + self.offset * ay, oz + self.offset * az))
+        object.__setattr__(self, "_dir", (float(np.cos(self.angle)), 0.0, float(np.sin(self.angle))))
+
+    def _mount_axis_xyz(self) -> tuple[float, float, float]:
+        if self.kind == "slope":
+            return -float(np.sin(self.angle)), 0.0, float(np.cos(self.angle))
+        return 0.0, 0.0, 1.0
+
     @property
     def mount_axis(self) -> np.ndarray:
         """Unit axis of the workpiece's compliant slide (world): the plane/slope normal, else z."""
-        if self.kind == "slope":
-            return np.array([-np.sin(self.angle), 0.0, np.cos(self.angle)])
-        return np.array([0.0, 0.0, 1.0])
+        return np.array(self._axis)
 
     def shifted(self, offset: float) -> SurfaceGeometry:
         """The same surface moved by `offset` (m) along the mount axis."""
-        return SurfaceGeometry(**{**self.__dict__, "offset": self.offset + offset})
+        return replace(self, offset=self.offset + offset)
 
-    def _base(self) -> np.ndarray:
-        return np.asarray(self.origin, dtype=float) + self.offset * self.mount_axis
+    def point_xyz(self, s: float) -> tuple[float, float, float]:
+        """Surface point (world, m) at path coordinate s (m), as floats."""
+        bx, by, bz = self._base_xyz
+        if self.kind == "slope":
+            dx, _, dz = self._dir
+            return bx + s * dx, by, bz + s * dz
+        if self.kind == "curved":
+            phi, r = s / self.radius, self.radius
+            return bx + r * math.sin(phi), by, (bz - r) + r * math.cos(phi)
+        if self.kind == "stepped" and s >= self.step_at:
+            return bx + s, by, bz + self.step_height
+        return bx + s, by, bz
+
+    def normal_xyz(self, s: float) -> tuple[float, float, float]:
+        """Unit outward normal (world) at path coordinate s, as floats; the stepped surface reports its
+        flat normal."""
+        if self.kind == "slope":
+            return self._axis
+        if self.kind == "curved":
+            phi = s / self.radius
+            return math.sin(phi), 0.0, math.cos(phi)
+        return 0.0, 0.0, 1.0
 
     def point(self, s: float) -> np.ndarray:
         """Surface point (world, m) at path coordinate s (m)."""
-        o = self._base()
-        if self.kind == "slope":
-            return o + s * np.array([np.cos(self.angle), 0.0, np.sin(self.angle)])
-        if self.kind == "curved":
-            phi = s / self.radius
-            centre = o - np.array([0.0, 0.0, self.radius])
-            return centre + self.radius * np.array([np.sin(phi), 0.0, np.cos(phi)])
-        p = o + np.array([s, 0.0, 0.0])
-        if self.kind == "stepped" and s >= self.step_at:
-            p[2] += self.step_height
-        return p
+        return np.array(self.point_xyz(s))
 
     def normal(self, s: float) -> np.ndarray:
         """Unit outward normal (world) at path coordinate s; the stepped surface reports its flat normal."""
-        if self.kind == "slope":
-            return self.mount_axis.copy()
-        if self.kind == "curved":
-            phi = s / self.radius
-            return np.array([np.sin(phi), 0.0, np.cos(phi)])
-        return np.array([0.0, 0.0, 1.0])
+        return np.array(self.normal_xyz(s))
 
     def tangent(self, s: float) -> np.ndarray:
         """Unit tangent (world) along +s."""
-        n = self.normal(s)
-        return np.array([n[2], 0.0, -n[0]])
+        nx, _, nz = self.normal_xyz(s)
+        return np.array([nz, 0.0, -nx])
 
 
 def add_workpiece(worldbody, geom: SurfaceGeometry, k_e: float, c_e: float, friction: float) -> None:

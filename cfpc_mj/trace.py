@@ -59,19 +59,41 @@ CHANNELS: dict[str, tuple[int, ...]] = {
 }
 
 
+#: Column of each channel in a row of the trace's buffer: (start, stop), channels in CHANNELS order.
+COLUMNS: dict[str, tuple[int, int]] = {}
+_col = 0
+for _name, _shape in CHANNELS.items():
+    COLUMNS[_name] = (_col, _col + (_shape[0] if _shape else 1))
+    _col = COLUMNS[_name][1]
+ROW_WIDTH = _col  #: floats in one row, every channel flattened in CHANNELS order
+
+
 @dataclass
 class Trace:
     """Preallocated channels for `capacity` ticks; `n` rows are filled. `meta` holds the scenario,
-    controller and estimator parameters and the run's status (JSON-serialisable)."""
+    controller and estimator parameters and the run's status (JSON-serialisable).
+
+    A new trace keeps all channels in one (capacity, ROW_WIDTH) buffer, `data[name]` being views of
+    its columns, so that a control tick is written with one assignment (`write_row`). A loaded trace
+    holds one array per channel and no buffer."""
 
     capacity: int
     data: dict[str, np.ndarray] = field(default_factory=dict)
     n: int = 0
     meta: dict[str, Any] = field(default_factory=dict)
+    buf: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if not self.data:
-            self.data = {k: np.full((self.capacity, *shape), np.nan) for k, shape in CHANNELS.items()}
+            self.buf = np.full((self.capacity, ROW_WIDTH), np.nan)
+            self.data = {k: self.buf[:, a] if not CHANNELS[k] else self.buf[:, a:b] for k, (a, b) in COLUMNS.items()}
+
+    def write_row(self, values: list[float]) -> int:
+        """Append one row: every channel's values flattened in CHANNELS order (ROW_WIDTH floats).
+        Returns the row's index."""
+        i = self.row()
+        self.buf[i] = values
+        return i
 
     def row(self) -> int:
         """Index of the next row to fill; advances `n`."""

@@ -29,6 +29,15 @@ P = scene_model.ROBOT_PREFIX
 ARM_ACTUATORS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 #: Sliding speed (m/s) below which friction fades out linearly; keeps the explicit friction stable.
 FRICTION_V_EPS = 0.005
+#: Sensor-noise samples drawn per call to the generator (the same stream as one draw per tick, fewer calls).
+NOISE_BLOCK = 1024
+
+
+def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
+    """A contiguous ascending index array as a slice (numpy's basic indexing is several times cheaper)."""
+    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
 
 
 def true_surface(scn: Scenario) -> SurfaceGeometry:
@@ -68,6 +77,7 @@ class SimBackend:
         self._tool_geom = m.geom(P + scene_model.TOOL_GEOM).id
         self._tcp = m.site(P + scene_model.TCP_SITE).id
         self._arm_act = np.array([m.actuator(P + a).id for a in ARM_ACTUATORS])
+        self._q_sl, self._qd_sl, self._act_sl = _as_slice(self._qadr), _as_slice(self._dadr), _as_slice(self._arm_act)
         self._ctrl_lo = m.actuator_ctrlrange[self._arm_act, 0].copy()
         self._ctrl_hi = m.actuator_ctrlrange[self._arm_act, 1].copy()
         self._spindle_act = m.actuator(P + scene_model.SPINDLE_ACTUATOR).id
@@ -83,8 +93,18 @@ class SimBackend:
         self._bias = np.array([*sc.bias_force, *sc.bias_torque])
         self._quant_mask = self._quant > 0
         self._any_quant = bool(np.any(self._quant_mask))
+        self._all_quant = bool(np.all(self._quant_mask))
         self._quant_safe = np.where(self._quant > 0, self._quant, 1.0)
         self._rng = np.random.default_rng(scn.seed if seed is None else seed)
+        self._noise_buf = np.empty((0, 6))
+        self._noise_i = 0
+        # force then torque, adjacent in sensordata (the model declares them in that order): one slice
+        self._ft_sl = (slice(self._f_adr, self._f_adr + 6) if self._t_adr == self._f_adr + 3 else
+                       np.r_[self._f_adr:self._f_adr + 3, self._t_adr:self._t_adr + 3])
+        # The F/T sensor is only read after a tick's last physics step: the steps before it run with
+        # sensors off (sensors do not feed back into the dynamics; the sensor stage costs ~25% of a step).
+        self._flags_on = m.opt.disableflags
+        self._flags_nosensor = m.opt.disableflags | mujoco.mjtDisableBit.mjDSBL_SENSOR.value
         self._lag: deque[np.ndarray] = deque(maxlen=sc.lag_ticks + 1)
         self._cf = np.zeros(6)
         self._mu = scn.surface.friction
@@ -107,55 +127,66 @@ class SimBackend:
             self._lag.append(self._lag[0])
         return self.read()
 
+    def _next_noise(self) -> np.ndarray:
+        """The next tick's sensor noise (N, N m): std times the generator's next 6 standard-normal draws,
+        drawn NOISE_BLOCK ticks at a time."""
+        if self._noise_i >= len(self._noise_buf):
+            self._noise_buf = self._noise * self._rng.standard_normal((NOISE_BLOCK, 6))
+            self._noise_i = 0
+        self._noise_i += 1
+        return self._noise_buf[self._noise_i - 1]
+
     def _sample(self) -> None:
         """One F/T sample of the sensor model, into the delay line (once per control tick)."""
-        d = self.data
-        w = np.concatenate([d.sensordata[self._f_adr:self._f_adr + 3], d.sensordata[self._t_adr:self._t_adr + 3]])
-        w = w + self._bias + self._noise * self._rng.standard_normal(6)
-        if self._any_quant:
+        w = self.data.sensordata[self._ft_sl] + self._bias + self._next_noise()
+        if self._all_quant:
+            w = np.rint(w / self._quant) * self._quant  # np.round's wrapper ends in rint
+        elif self._any_quant:
             w = np.where(self._quant_mask, np.round(w / self._quant_safe) * self._quant_safe, w)
         self._lag.append(w)
 
     def read(self) -> Reading:
         d = self.data
-        return Reading(t=d.time, q=d.qpos[self._qadr].copy(), qd=d.qvel[self._dadr].copy(),
-                       wrench=self._lag[0].copy(), f_true=self.contact_force())
+        return Reading(t=d.time, q=d.qpos[self._q_sl].copy(), qd=d.qvel[self._qd_sl].copy(),
+                       wrench=self._lag[0], f_true=self.contact_force())  # samples are never modified
 
     def command(self, q_target: np.ndarray) -> None:
-        self.data.ctrl[self._arm_act] = np.clip(q_target, self._ctrl_lo, self._ctrl_hi)
+        self.data.ctrl[self._act_sl] = np.minimum(np.maximum(q_target, self._ctrl_lo), self._ctrl_hi)
 
     def step(self) -> None:
-        if self._friction_per_tick:
-            self._apply_friction()
-            for _ in range(self.n_sub):
-                mujoco.mj_step(self.model, self.data)
-        else:
-            for _ in range(self.n_sub):
+        m, d, opt = self.model, self.data, self.model.opt
+        last = self.n_sub - 1
+        for i in range(self.n_sub):
+            if i == 0 or not self._friction_per_tick:
                 self._apply_friction()
-                mujoco.mj_step(self.model, self.data)
+            opt.disableflags = self._flags_on if i == last else self._flags_nosensor
+            mujoco.mj_step(m, d)
         self._sample()
 
     def _apply_friction(self) -> None:
         """Regularised Coulomb friction at the tool contact, as applied wrenches (see module doc).
 
         Scalar float arithmetic on purpose: on 3-vectors it is several times faster than numpy's
-        per-call overhead, and this runs every physics step."""
+        per-call overhead, and this runs every tick or physics step."""
         d, m = self.data, self.model
         xf = d.xfrc_applied
         xf[:] = 0.0
         if self._mu <= 0.0:
             return
         tool = self._tool_geom
+        wrenches: dict[int, list[float]] = {}  # body -> applied wrench, summed over contacts
         for i in range(d.ncon):
             c = d.contact[i]
-            if c.geom1 != tool and c.geom2 != tool:
+            g1, g2 = c.geom1, c.geom2
+            if g1 != tool and g2 != tool:
                 continue
-            other = c.geom1 if c.geom2 == tool else c.geom2
+            if c.efc_address < 0:
+                continue
             fn = float(d.efc_force[c.efc_address])  # condim 1: the contact's one row is its normal force (N)
             if fn <= 0.0:
                 continue
             pos = c.pos
-            wp_body = m.geom_bodyid[other]
+            wp_body = m.geom_bodyid[g1 if g2 == tool else g2]
             mujoco.mj_jac(m, d, self._jac_a, None, pos, self._tool_body)
             mujoco.mj_jac(m, d, self._jac_b, None, pos, wp_body)
             vx, vy, vz = ((self._jac_a - self._jac_b) @ d.qvel).tolist()  # relative velocity, tool - workpiece
@@ -167,11 +198,15 @@ class SimBackend:
             px, py, pz = pos.tolist()
             # xfrc_applied (a wrench at the body's centre of mass), not qfrc_applied: MuJoCo's force
             # sensors see Cartesian applied wrenches, so the F/T sensor feels the friction
-            for body, sign in ((self._tool_body, 1.0), (wp_body, -1.0)):
+            for body, sign in ((self._tool_body, 1.0), (int(wp_body), -1.0)):
                 cx, cy, cz = d.xipos[body].tolist()
                 rx, ry, rz = px - cx, py - cy, pz - cz
                 gx, gy, gz = sign * fx, sign * fy, sign * fz
-                xf[body] += (gx, gy, gz, ry * gz - rz * gy, rz * gx - rx * gz, rx * gy - ry * gx)
+                w = [gx, gy, gz, ry * gz - rz * gy, rz * gx - rx * gz, rx * gy - ry * gx]
+                prev = wrenches.get(body)
+                wrenches[body] = w if prev is None else [a + b for a, b in zip(prev, w, strict=True)]
+        for body, w in wrenches.items():
+            xf[body] = w
 
     def close(self) -> None:
         pass
@@ -179,18 +214,34 @@ class SimBackend:
     # -- ground truth ------------------------------------------------------------------------------
     def contact_force_world(self) -> np.ndarray:
         """Total force (N, world) the workpiece exerts on the tool's disc face."""
-        d, m = self.data, self.model
-        total = np.zeros(3)
+        return np.array(self._contact_force_world())
+
+    def _contact_force_world(self) -> tuple[float, float, float]:
+        """contact_force_world as floats (it runs every tick: no numpy on 3-vectors)."""
+        d, tool = self.data, self._tool_geom
+        fx = fy = fz = 0.0
         for i in range(d.ncon):
             c = d.contact[i]
-            if c.geom1 != self._tool_geom and c.geom2 != self._tool_geom:
+            g2 = c.geom2
+            if c.geom1 != tool and g2 != tool:
                 continue
-            mujoco.mj_contactForce(m, d, i, self._cf)
-            f_world = c.frame.reshape(3, 3).T @ self._cf[:3]  # force on geom2, world
-            total += f_world if c.geom2 == self._tool_geom else -f_world
-        return total
+            if c.dim == 1:  # frictionless: the force is the normal row's, along the frame's normal
+                if c.efc_address < 0:
+                    continue
+                fn = float(d.efc_force[c.efc_address])
+                nx, ny, nz = c.frame[:3].tolist()
+                ax, ay, az = fn * nx, fn * ny, fn * nz
+            else:
+                mujoco.mj_contactForce(self.model, d, i, self._cf)
+                ax, ay, az = (c.frame.reshape(3, 3).T @ self._cf[:3]).tolist()
+            sign = 1.0 if g2 == tool else -1.0  # the contact force is on geom2, world frame
+            fx, fy, fz = fx + sign * ax, fy + sign * ay, fz + sign * az
+        return fx, fy, fz
 
     def contact_force(self) -> float:
         """Compressive contact force along the tool axis (N)."""
-        z_tool = self.data.site_xmat[self._tcp].reshape(3, 3)[:, 2]
-        return float(-self.contact_force_world() @ z_tool)
+        if self.data.ncon == 0:
+            return 0.0
+        fx, fy, fz = self._contact_force_world()
+        zx, zy, zz = self.data.site_xmat[self._tcp, 2::3].tolist()  # tool z axis: column 2 of the rotation
+        return -(fx * zx + fy * zy + fz * zz)

@@ -1,0 +1,128 @@
+"""The loop's float and buffer fast paths give what the straightforward numpy code gives."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from cfpc_mj.backends.sim import NOISE_BLOCK, SimBackend, nominal_surface
+from cfpc_mj.estimator import ToolParams
+from cfpc_mj.kinematics import Kinematics
+from cfpc_mj.path import ForceProfile, tool_rotation
+from cfpc_mj.regulator import weight_regulator
+from cfpc_mj.runner import ControlLoop, default_controller, kalman_for
+from cfpc_mj.scenario import ProfileCfg, load_scenario
+from cfpc_mj.surfaces import SURFACE_KINDS
+
+
+def test_record_writes_each_channel_with_its_quantity():
+    scn = load_scenario("plane")
+    backend = SimBackend(scn)
+    loop = ControlLoop(scn, default_controller(scn, "cfpc"), "constant", backend, kalman_for(scn), ToolParams(),
+                       Kinematics())
+    loop.start()
+    after_contact = 0
+    while after_contact < 100:  # until 100 ticks past first contact
+        after_contact += bool(loop.ctl.contact)
+        loop.sense()
+        assert loop.estimate() == ""
+        loop.decide()
+        loop.solve_ik()
+        assert loop.record() == ""
+        i = loop.trace.n - 1
+        tr = loop.trace.data
+        rd, out = loop.reading, loop.out
+        assert tr["t"][i] == loop.t
+        np.testing.assert_array_equal(tr["wrench_raw"][i], loop.raw)
+        np.testing.assert_array_equal(tr["wrench_filt"][i], loop.filt)
+        np.testing.assert_allclose(tr["wrench_world"][i, :3], loop.R @ loop.filt[:3], atol=1e-12)
+        np.testing.assert_allclose(tr["wrench_world"][i, 3:], loop.R @ loop.filt[3:], atol=1e-12)
+        np.testing.assert_array_equal(tr["innovation"][i], loop.est.kalman.innovation)
+        assert (tr["f_meas"][i], tr["f_true"][i], tr["f_des"][i]) == (loop.f_meas, rd.f_true, loop.f_d)
+        np.testing.assert_array_equal(tr["s_w"][i], [1, 1, out.s, 1, 1, 1])
+        got = [tr[k][i] for k in ("s_bin", "q_b", "q_k", "h_pos", "h_force", "h_cmd", "s_path", "contact")]
+        assert got == [out.s_bin, out.q_b, out.q_k, out.h_pos, out.h_force, out.h_cmd, loop.s_path,
+                       float(out.contact)]
+        np.testing.assert_array_equal(tr["tcp_pos"][i], loop.p)
+        R_q = np.empty(9)
+        mujoco.mju_quat2Mat(R_q, tr["tcp_quat"][i])
+        np.testing.assert_allclose(R_q.reshape(3, 3), loop.R, atol=1e-12)
+        n = loop.nominal.normal(loop.s_path)
+        np.testing.assert_allclose(tr["ref_pos"][i], loop.nominal.point(loop.s_path) + loop.h_ref * n, atol=1e-15)
+        np.testing.assert_allclose(tr["cmd_pos"][i], loop.nominal.point(loop.s_path) + out.h_cmd * n, atol=1e-15)
+        np.testing.assert_array_equal(tr["q"][i], rd.q)
+        np.testing.assert_array_equal(tr["q_cmd"][i], loop.q_cmd)
+        loop.actuate()
+        assert loop.trace.n < loop.n_ticks, "no contact in the whole run"
+    assert loop.trace["contact"][-1] == 1.0 and loop.trace["f_true"][-1] > 1.0
+
+
+@pytest.mark.parametrize("kind", SURFACE_KINDS)
+def test_tool_rotation_is_a_rotation_pointing_into_the_surface(kind):
+    scn = load_scenario("curved" if kind == "curved" else "slope" if kind == "slope" else "plane")
+    surf = nominal_surface(scn)
+    for s in (-0.05, 0.0, 0.03, 0.08):
+        R = tool_rotation(surf, s)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        np.testing.assert_allclose(R[:, 2], -surf.normal(s), atol=1e-15)
+        np.testing.assert_allclose(R[:, 0], surf.tangent(s), atol=1e-15)
+        # the tangent is the derivative of the surface point along s
+        ds = 1e-6
+        dp = (surf.point(s + ds) - surf.point(s - ds)) / (2 * ds)
+        np.testing.assert_allclose(dp, R[:, 0], atol=1e-6)
+
+
+def test_force_profile_interpolates_as_np_interp():
+    cfg = ProfileCfg(knots=[(0.0, 5.0), (0.5, 10.0), (1.0, 10.0), (1.0, 15.0), (2.5, 8.0)])
+    prof = ForceProfile(cfg)
+    t = np.array([k[0] for k in cfg.knots])
+    f = np.array([k[1] for k in cfg.knots])
+    taus = np.concatenate([np.linspace(0.0, 3.0, 301), [0.5, 2.5, 1e-9, 0.999999]])
+    for tau in taus:
+        if tau == 1.0:
+            continue  # a step: either side is a right answer
+        assert prof(float(tau)) == pytest.approx(float(np.interp(tau, t, f)), abs=1e-12)
+    assert prof(float("nan")) == 5.0 and prof(-1.0) == 5.0
+
+
+@pytest.mark.parametrize("lam", [0.5, 1.0, 3.0])
+def test_weight_regulator_float_path_equals_array_path(lam):
+    f = np.linspace(-25.0, 25.0, 201)
+    arr = weight_regulator(f, 10.0, lam)
+    flt = [weight_regulator(float(x), 10.0, lam) for x in f]
+    assert all(isinstance(v, float) for v in flt)
+    np.testing.assert_allclose(flt, arr, rtol=0, atol=1e-15)
+
+
+def test_sensors_off_on_substeps_changes_nothing_that_is_read():
+    """The backend switches MuJoCo's sensors off for all but the last physics step of a tick; a copy
+    that keeps them on gives the same readings and state, bit for bit."""
+    d = load_scenario("plane").model_dump()
+    d["timing"]["control_rate"] = 125.0  # 8 physics steps a tick
+    scn = type(load_scenario("plane")).model_validate(d)
+    fast, full = SimBackend(scn), SimBackend(scn)
+    full._flags_nosensor = full._flags_on
+    q0 = np.array([-1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
+    fast.reset(q0)
+    full.reset(q0)
+    for k in range(100):
+        q = q0 + 0.002 * np.sin(0.1 * k)
+        for b in (fast, full):
+            b.command(q)
+            b.step()
+        a, b = fast.read(), full.read()
+        np.testing.assert_array_equal(a.wrench, b.wrench)
+        np.testing.assert_array_equal(a.q, b.q)
+        np.testing.assert_array_equal(fast.data.qvel, full.data.qvel)
+    assert np.any(fast.read().wrench != 0)
+
+
+def test_sensor_noise_drawn_in_blocks_is_the_per_tick_stream():
+    scn = load_scenario("plane")
+    be = SimBackend(scn, seed=7)
+    rng = np.random.default_rng(7)
+    std = np.array([scn.sensor.noise_force] * 3 + [scn.sensor.noise_torque] * 3)
+    for _ in range(NOISE_BLOCK + 10):  # across a block boundary
+        np.testing.assert_array_equal(be._next_noise(), std * rng.standard_normal(6))
