@@ -14,7 +14,10 @@ each stage method:
 - ik+kinematics: `ControlLoop.solve_ik` (`Kinematics.ik_step`);
 - trace: writing the trace row; overhead: the rest (loop, checks, timers).
 Bare mj_step: the same compiled model and timestep, stepped from the start pose (backend.reset) with the
-controls held, as many steps as the loop took (free space, so a little cheaper per step than in contact).
+controls held, as many steps as the loop took (free space, so a little cheaper per step than in contact);
+and stepped from a copy of the loop's state half-way through the run (in contact), which gives the
+physics' own ceiling on the real-time factor at each rate (what the loop would reach with a free
+control side) and what a 50x target leaves for everything that is not `mj_step`.
 Cross-check: `runner.run` on the same case, whole-run real-time factor (includes start-up IK and zeroing).
 Writes benchmarks/speed.json and prints a table.
 Times: us per control tick unless stated; real-time factor = simulated s / wall s.
@@ -46,7 +49,10 @@ class SpeedResult:
     """One rate. control_rate: Hz; ticks: control ticks timed; sim_time: s; wall_time: s of the timed
     loop; rtf: sim_time / wall_time; us_per_tick: per stage (us); physics_us / control_us: physics vs
     everything else per tick (us); control_over_physics: ratio; bare_mj_step_us: us per physics step;
-    bare_rtf: real-time factor of bare mj_step alone; full_over_bare: full loop wall / bare wall."""
+    bare_rtf: real-time factor of bare mj_step alone; full_over_bare: full loop wall / bare wall;
+    contact_mj_step_us: us per bare physics step from the loop's mid-run (in-contact) state;
+    physics_ceiling_rtf: control_dt / (n_sub x contact step), the loop's ceiling with no control cost;
+    budget_50x_us: what 50x real time leaves per tick beyond the n_sub contact steps (us, < 0: none)."""
 
     control_rate: float
     n_sub: int
@@ -61,6 +67,9 @@ class SpeedResult:
     bare_mj_step_us: float = 0.0
     bare_rtf: float = 0.0
     full_over_bare: float = 0.0
+    contact_mj_step_us: float = 0.0
+    physics_ceiling_rtf: float = 0.0
+    budget_50x_us: float = 0.0
     status: str = "ok"
     runner_rtf: float = 0.0
     runner_status: str = ""
@@ -90,8 +99,12 @@ def timed_loop(scn, ctrl_name: str) -> SpeedResult:
     backend._apply_friction = timed_friction
     clock = time.perf_counter_ns
     status = "ok"
+    contact_state = mujoco.MjData(m)
+    half = loop.n_ticks // 2
     t_loop0 = clock()
-    for _ in range(loop.n_ticks):
+    for k in range(loop.n_ticks):
+        if k == half:
+            mujoco.mj_copyData(contact_state, m, dmj)  # outside the stage timers: counts as overhead
         a = clock()
         loop.sense()  # backend.read + tcp_pose
         b = clock()
@@ -134,6 +147,20 @@ def timed_loop(scn, ctrl_name: str) -> SpeedResult:
         mujoco.mj_step(m, dmj)
     bare_ns = clock() - b0
 
+    # bare mj_step in contact: from the loop's mid-run state, controls held, a tenth of a second at a
+    # time (the tool stays on the surface), best of five
+    n_contact = max(int(round(0.1 / m.opt.timestep)), 1)
+    contact_ns = []
+    for _ in range(5):
+        probe = mujoco.MjData(m)
+        mujoco.mj_copyData(probe, m, contact_state)
+        c0 = clock()
+        for _ in range(n_contact):
+            mujoco.mj_step(m, probe)
+        contact_ns.append(clock() - c0)
+    contact_step_us = min(contact_ns) / 1e3 / n_contact
+    in_contact = probe.ncon > 0
+
     t_run = time.perf_counter()
     res = run(scn, ctrl)  # the real runner, same case: cross-check of the instrumented copy
     runner_wall = time.perf_counter() - t_run
@@ -147,8 +174,10 @@ def timed_loop(scn, ctrl_name: str) -> SpeedResult:
         wall_time=wall_ns / 1e9, rtf=sim_time / (wall_ns / 1e9), us_per_tick=us, physics_us=physics,
         control_us=control, control_over_physics=control / physics if physics else float("nan"),
         bare_mj_step_us=bare_ns / 1e3 / max(n_steps, 1), bare_rtf=sim_time / (bare_ns / 1e9),
-        full_over_bare=wall_ns / bare_ns, status=status, runner_rtf=runner_sim / runner_wall,
-        runner_status=res.status)
+        full_over_bare=wall_ns / bare_ns, contact_mj_step_us=contact_step_us if in_contact else float("nan"),
+        physics_ceiling_rtf=dt / (n_sub * contact_step_us * 1e-6),
+        budget_50x_us=dt / 50 * 1e6 - n_sub * contact_step_us,
+        status=status, runner_rtf=runner_sim / runner_wall, runner_status=res.status)
 
 
 def main() -> None:
@@ -192,6 +221,9 @@ def main() -> None:
         table.add_row("bare mj_step (us/step)", *(f"{r.bare_mj_step_us:.1f}" for r in results))
         table.add_row("bare mj_step RTF", *(f"{r.bare_rtf:.1f}x" for r in results))
         table.add_row("full loop / bare mj_step", *(f"{r.full_over_bare:.2f}" for r in results))
+        table.add_row("bare mj_step in contact (us/step)", *(f"{r.contact_mj_step_us:.1f}" for r in results))
+        table.add_row("physics-only ceiling RTF", *(f"{r.physics_ceiling_rtf:.1f}x" for r in results))
+        table.add_row("50x leaves for the rest (us/tick)", *(f"{r.budget_50x_us:.1f}" for r in results))
         table.add_row("runner.run RTF (cross-check)", *(f"{r.runner_rtf:.1f}x" for r in results))
         table.add_row("status", *(r.status for r in results))
         Console(width=100).print(table)
