@@ -5,7 +5,7 @@ one force profile and one sensor-noise seed. Each case builds everything (scenar
 kinematics, estimator, controller) from its inputs inside the worker, so the same case gives the same
 metrics alone, in the local process pool, or on Ray.
 
-Cases run on a `concurrent.futures.ProcessPoolExecutor` (spawn context) with `jobs` workers, or on a
+Cases run on the shared process pool (pool.py: spawned workers) with `jobs` workers, or on a
 Ray cluster (`ray=ADDRESS`, optional extra). Every finished case is appended at once to
 `results.jsonl`, so nothing computed is lost if the matrix is interrupted; a case that raises, goes
 unstable or fails is recorded with status and reason and the rest of the matrix completes.
@@ -24,10 +24,11 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
+
+from .pool import run_pool
 
 SUMMARY_VERSION = 1
 DEFAULT_SURFACES = ("plane", "slope", "curved", "stepped")
@@ -156,22 +157,6 @@ def matrix(surfaces: Sequence[str] = DEFAULT_SURFACES, profiles: Sequence[str] =
 
 
 # -- execution ---------------------------------------------------------------------------------------
-def _warm_up() -> None:
-    """Write the kinematics' cached robot XML once in the parent so that workers never race on it."""
-    from . import model as scene_model
-    from .kinematics import _cached_file
-
-    _cached_file(scene_model.robot_xml())
-
-
-def _worker_init() -> None:
-    """Per worker: single-threaded BLAS, and the heavy imports (mujoco, pinocchio) done once up front
-    so that a case's wall_time is its run alone."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    from . import metrics, runner  # noqa: F401
-
-
 def execute(cases: Sequence[Case], jobs: int = 2, results_path: Path | None = None,
             ray: str | None = None,
             on_result: Callable[[CaseResult], None] | None = None) -> list[CaseResult]:
@@ -192,27 +177,9 @@ def execute(cases: Sequence[Case], jobs: int = 2, results_path: Path | None = No
 
     if ray:
         _execute_ray(cases, ray, record)
-    elif jobs <= 1:
-        for c in cases:
-            record(run_case(c))
     else:
-        _warm_up()
-        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, "1")  # inherited by the spawned workers
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
-                                 initializer=_worker_init) as pool:
-            pending = {pool.submit(run_case, c): c for c in cases}
-            while pending:
-                fin, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in fin:
-                    c = pending.pop(fut)
-                    try:
-                        r = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - a dead worker (BrokenProcessPool, ...)
-                        r = CaseResult(c, "failed", f"worker died: {type(exc).__name__}: {exc}")
-                    record(r)
+        run_pool(run_case, cases, jobs, record, preload=("cfpc_mj.metrics", "cfpc_mj.runner"),
+                 on_crash=lambda c, exc: CaseResult(c, "failed", f"{type(exc).__name__}: {exc}"))
     order = {c.key: i for i, c in enumerate(cases)}
     return sorted(done, key=lambda r: order.get(r.case.key, 0))
 

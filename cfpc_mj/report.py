@@ -21,17 +21,18 @@ desired force at contact, on the TRUE contact force smoothed over 20 ms (metrics
 
 from __future__ import annotations
 
+import functools
 import math
-import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .pool import run_pool
 
 SURFACES = ("plane", "slope", "curved", "stepped")
 PAPER_RA = {"before": 0.49, "hfpc": 0.059, "cfpc": 0.031}  #: um, the paper's grinding result
@@ -178,16 +179,9 @@ def run_job(job: Job, runs_dir: str | None = None) -> JobResult:
         return JobResult(job, "failed", f"{type(exc).__name__}: {exc}", wall=time.perf_counter() - t0)
 
 
-def _worker_init() -> None:
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    from . import grinding, metrics, runner  # noqa: F401  - heavy imports once per worker
-
-
 def run_jobs(jobs_list: Sequence[Job], jobs: int = 2, runs_dir: Path | None = None,
              progress: Callable[[int, int, JobResult], None] | None = None) -> dict[str, JobResult]:
-    """Run all jobs (spawn pool of `jobs` workers; in-process when jobs <= 1); results by key."""
-    rd = str(runs_dir) if runs_dir else None
+    """Run all jobs (the shared spawn pool of `jobs` workers; in-process when jobs <= 1); results by key."""
     done: dict[str, JobResult] = {}
     total = len(jobs_list)
 
@@ -196,33 +190,9 @@ def run_jobs(jobs_list: Sequence[Job], jobs: int = 2, runs_dir: Path | None = No
         if progress:
             progress(len(done), total, r)
 
-    if jobs <= 1:
-        for j in jobs_list:
-            record(run_job(j, rd))
-        return done
-    try:  # write the kinematics' cached robot XML once here so that workers never race on it
-        from . import model as scene_model
-        from .kinematics import _cached_file
-
-        _cached_file(scene_model.robot_xml())
-    except Exception:  # noqa: BLE001 - only an optimisation; workers write it themselves otherwise
-        pass
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    import multiprocessing as mp
-
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
-                             initializer=_worker_init) as pool:
-        pending = {pool.submit(run_job, j, rd): j for j in jobs_list}
-        while pending:
-            fin, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in fin:
-                j = pending.pop(fut)
-                try:
-                    r = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a dead worker
-                    r = JobResult(j, "failed", f"worker died: {type(exc).__name__}: {exc}")
-                record(r)
+    run_pool(functools.partial(run_job, runs_dir=str(runs_dir) if runs_dir else None), jobs_list, jobs, record,
+             on_crash=lambda j, exc: JobResult(j, "failed", f"{type(exc).__name__}: {exc}"),
+             preload=("cfpc_mj.grinding", "cfpc_mj.metrics", "cfpc_mj.runner"))
     return done
 
 
