@@ -319,7 +319,7 @@ def summary_markdown(summary: dict[str, Any]) -> str:
 
 def plot_summary(summary: dict[str, Any], path: Path) -> Path:
     """Grouped bars (mean, std error bars) of the gated metrics per surface/profile, one bar per
-    controller; written as a PNG with the Agg backend."""
+    controller (a sweep: lines against the swept value); written as a PNG with the Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -327,6 +327,8 @@ def plot_summary(summary: dict[str, Any], path: Path) -> Path:
     import numpy as np
 
     cells = summary["cells"]
+    if any(c.get("param") for c in cells.values()):
+        return _plot_sweep(cells, path, plt)
     ctrls = sorted({c["controller"] for c in cells.values()}, key=lambda x: (x != "hfpc", x))
     groups = sorted({k.rsplit("/", 1)[0] if not c.get("param") else
                      f"{c['surface']}/{c['profile']}/{c['param']}={c['value']:g}"
@@ -351,6 +353,40 @@ def plot_summary(summary: dict[str, Any], path: Path) -> Path:
         ax.grid(axis="y", alpha=0.3)
     axes[0, 0].legend()
     axes[0, 0].set_title("HFPC vs CFPC (mean ± std over seeds)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _plot_sweep(cells: dict[str, Any], path: Path, plt: Any) -> Path:
+    """A sweep: each gated metric against the swept value, one line (mean, std bars) per
+    surface/profile/controller; the figure's size does not grow with the number of values."""
+    import numpy as np
+
+    lines: dict[str, list[tuple[float, dict[str, Any]]]] = {}
+    for c in cells.values():
+        lines.setdefault(f"{c['surface']}/{c['profile']}/{c['controller']}", []).append((float(c["value"]), c))
+    param = next(c["param"] for c in cells.values())
+    values = sorted({v for pts in lines.values() for v, _ in pts})
+    log_x = values[0] > 0 and values[-1] / values[0] > 20
+    units = {"overshoot_n": "N", "settling_time": "s", "rmse": "N"}
+    fig, axes = plt.subplots(len(GATED_METRICS), 1, figsize=(8, 9), sharex=True, squeeze=False)
+    for ax, metric in zip(axes[:, 0], GATED_METRICS, strict=True):
+        for label, pts in sorted(lines.items()):
+            pts.sort(key=lambda p: p[0])
+            m = [c.get("metrics", {}).get(metric, {}) for _, c in pts]
+            mean = [x.get("mean") if x.get("mean") is not None else np.nan for x in m]
+            std = [x.get("std") if x.get("std") is not None else 0.0 for x in m]
+            ax.errorbar([v for v, _ in pts], mean, yerr=std, marker="o", ms=3, capsize=2, label=label)
+        ax.set_ylabel(f"{metric} ({units[metric]})")
+        ax.grid(alpha=0.3)
+        if log_x:
+            ax.set_xscale("log")
+    axes[-1, 0].set_xlabel(param)
+    axes[0, 0].legend(fontsize=7)
+    axes[0, 0].set_title(f"sweep over {param} (mean ± std over seeds)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -191,3 +191,18 @@ def test_ray_local_matches_in_process(tmp_path: Path) -> None:
     for r in on_ray:
         assert r.status == "ok"
         assert json.dumps(r.metrics) == key[r.case]
+
+
+def test_sweep_plot_stays_one_page_for_a_thousand_cases(tmp_path: Path) -> None:
+    """A sweep's plot is metric against value: its size does not grow with the number of cells."""
+    cells = {}
+    for i, v in enumerate(1.5 ** k for k in range(250)):  # 250 values x 4 cells = 1000 cases
+        for surf in ("plane", "slope"):
+            for ctrl in ("hfpc", "cfpc"):
+                c = _cell(ctrl, 0.01 * (i % 7), 0.1, 0.3 + 0.001 * i, 0.05) | {"surface": surf}
+                cells[f"{surf}/constant/{ctrl}/beta={v:g}"] = c | {"param": "beta", "value": v}
+    path = bench.plot_summary({"version": 1, "meta": {}, "cells": cells}, tmp_path / "comparison.png")
+    import matplotlib.image as mpimg
+
+    h, w = mpimg.imread(path).shape[:2]
+    assert w <= 1000 and h <= 1100
