@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
+from numba import njit
 
 GRAVITY_Z = -9.81  # m/s^2, world z (gravity has no other component)
 
@@ -35,16 +36,12 @@ class GravityCompensator:
     def __init__(self, tool: ToolParams = ToolParams()) -> None:
         self.tool = tool
         self.bias = np.zeros(6)
+        self._mg = tool.mass * GRAVITY_Z
+        self._com = np.array(tool.com, dtype=float)
 
     def gravity_wrench(self, R_ws: np.ndarray) -> np.ndarray:
         """Wrench of the tool's weight about the sensor origin, sensor frame."""
-        # f = m R^T g with g along world z only: m g_z times the third row of R. Written out on floats
-        # (with c x f) because this runs every tick and numpy costs ~1 us a call on 3-vectors.
-        mg = self.tool.mass * GRAVITY_Z
-        r0, r1, r2 = R_ws[2].tolist()
-        fx, fy, fz = mg * r0, mg * r1, mg * r2
-        cx, cy, cz = self.tool.com
-        return np.array([fx, fy, fz, cy * fz - cz * fy, cz * fx - cx * fz, cx * fy - cy * fx])
+        return _gravity_wrench(R_ws, self._mg, self._com)
 
     def zero(self, readings: np.ndarray, R_ws: np.ndarray) -> None:
         """Zero the sensor from readings (k x 6) taken at rest, free of contact, at rotation R_ws."""
@@ -52,7 +49,35 @@ class GravityCompensator:
 
     def compensate(self, reading: np.ndarray, R_ws: np.ndarray) -> np.ndarray:
         """Contact wrench on the tool (sensor frame) from one raw reading."""
-        return self.bias - reading - self.gravity_wrench(R_ws)
+        return _compensate(self.bias, np.asarray(reading, dtype=float), R_ws, self._mg, self._com)
+
+
+# The per-tick arithmetic of the estimator, compiled: on 6- and 12-vectors numpy's per-call overhead
+# (0.5-2 us a call on this machine) is most of the cost of a few operations.
+@njit(cache=True)
+def _gravity_wrench(R_ws: np.ndarray, mg: float, com: np.ndarray) -> np.ndarray:
+    """[f; c x f] with f = m R^T g, g along world z only (m g_z times the third row of R), about the
+    sensor origin in the sensor frame."""
+    w = np.empty(6)
+    fx, fy, fz = mg * R_ws[2, 0], mg * R_ws[2, 1], mg * R_ws[2, 2]
+    cx, cy, cz = com[0], com[1], com[2]
+    w[0], w[1], w[2] = fx, fy, fz
+    w[3], w[4], w[5] = cy * fz - cz * fy, cz * fx - cx * fz, cx * fy - cy * fx
+    return w
+
+
+@njit(cache=True)
+def _compensate(bias: np.ndarray, reading: np.ndarray, R_ws: np.ndarray, mg: float, com: np.ndarray) -> np.ndarray:
+    return bias - reading - _gravity_wrench(R_ws, mg, com)
+
+
+@njit(cache=True)
+def _kalman_steady_step(A: np.ndarray, K: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One steady-state Kalman step: x_pred = A x, innovation = y - H x_pred (H picks the first 6),
+    x = x_pred + K innovation. Returns (x, innovation)."""
+    x_pred = A @ x
+    innovation = y - x_pred[:6]
+    return x_pred + K @ innovation, innovation
 
 
 @dataclass(frozen=True)
@@ -89,7 +114,7 @@ class WrenchKalman:
             idx = np.ix_([i, i + 6], [i, i + 6])
             self.Q[idx] = q_ch[i] * G
         P = scipy.linalg.solve_discrete_are(self.A.T, self.H.T, self.Q, self.R)
-        self.K_ss = P @ self.H.T @ np.linalg.inv(self.H @ P @ self.H.T + self.R)
+        self.K_ss = np.ascontiguousarray(P @ self.H.T @ np.linalg.inv(self.H @ P @ self.H.T + self.R))
         self.P_ss = P
         self._kf = KalmanFilter(dim_x=12, dim_z=6)
         self._kf.F, self._kf.H, self._kf.Q, self._kf.R = self.A, self.H, self.Q, self.R
@@ -120,9 +145,7 @@ class WrenchKalman:
     def update(self, y: np.ndarray) -> np.ndarray:
         """Filter one measurement y (6); returns the filtered wrench (6). Sets `innovation`."""
         if self.params.steady_state:
-            x_pred = self.A @ self.x
-            self.innovation = y - x_pred[:6]
-            self.x = x_pred + self.K_ss @ self.innovation
+            self.x, self.innovation = _kalman_steady_step(self.A, self.K_ss, self.x, np.asarray(y, dtype=float))
         else:
             self._kf.predict()
             self._kf.update(y)

@@ -4,6 +4,10 @@ Frames: poses are of the `tcp` site in the world (= UR base) frame; the Jacobian
 joint velocities (rad/s) to [linear velocity of the TCP origin (m/s); angular velocity (rad/s)], both
 expressed in the world frame (Pinocchio's LOCAL_WORLD_ALIGNED, MuJoCo's `mj_jacSite`).
 
+The per-tick IK step is Pinocchio (pose and Jacobian) plus a small numba-compiled kernel for the
+damped least-squares arithmetic: on 6-vectors numpy's per-call overhead (0.5-2 us a call here) is
+most of the cost, and the kernel does the ten operations in one call (about 20 us less a tick).
+
 pin 4.1's MJCF parser misplaces sites that sit in bodies merged through fixed joints (it drops the
 attachment body's pose), so the TCP and sensor frames are added here from their parent body frame,
 which it does place correctly, and the site's local pose read from the compiled MuJoCo model.
@@ -12,6 +16,7 @@ which it does place correctly, and the site's local pose read from the compiled 
 from __future__ import annotations
 
 import hashlib
+import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +24,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import lapack
+from numba import njit
 
 from . import model as scene_model
 
@@ -61,7 +66,6 @@ class Kinematics:
         self.data = self.model.createData()
         self.q_lower = np.asarray(self.model.lowerPositionLimit, dtype=float)
         self.q_upper = np.asarray(self.model.upperPositionLimit, dtype=float)
-        self._damp_eye = ik.damping**2 * np.eye(6)
 
     def _add_site_frame(self, mj: mujoco.MjModel, site: str, name: str) -> int:
         sid = mj.site(site).id
@@ -101,21 +105,16 @@ class Kinematics:
         return np.concatenate([p_des - p, pin.log3(R_des @ R.T)])
 
     def ik_step(self, q: np.ndarray, p_des: np.ndarray, R_des: np.ndarray) -> np.ndarray:
-        """One damped least-squares step from q towards the TCP pose (p_des, R_des); returns new q."""
+        """One damped least-squares step from q towards the TCP pose (p_des, R_des); returns new q:
+        dq = J^T (J J^T + damping^2 I)^-1 gain [p_des - p; log3(R_des R^T)], scaled so that
+        max |dq| <= max_step, then clipped to the joint limits."""
         # one kinematics pass gives both the pose and the Jacobian (this runs every control tick)
         pin.computeJointJacobians(self.model, self.data, q)
         H = pin.updateFramePlacement(self.model, self.data, self.tcp_id).homogeneous
-        err = np.concatenate([p_des - H[:3, 3], pin.log3(R_des @ H[:3, :3].T)])
         J = pin.getFrameJacobian(self.model, self.data, self.tcp_id, pin.LOCAL_WORLD_ALIGNED)
-        A = J @ J.T + self._damp_eye
-        # J J^T + lambda^2 I is symmetric positive definite: LAPACK's Cholesky solve, called directly,
-        # costs ~2 us against ~9 us for np.linalg.solve's wrapper on a 6 x 6 system
-        _, x, info = lapack.dposv(A, self.ik.gain * err)
-        dq = J.T @ (x if info == 0 else np.linalg.solve(A, self.ik.gain * err))
-        step = max(map(abs, dq.tolist()))  # ndarray.max's Python wrapper costs more than this on 6 values
-        if step > self.ik.max_step:
-            dq *= self.ik.max_step / step
-        return np.minimum(np.maximum(q + dq, self.q_lower), self.q_upper)
+        return _dls_step(J, H, np.asarray(q, dtype=float), np.asarray(p_des, dtype=float),
+                         np.ascontiguousarray(R_des, dtype=float), self.q_lower, self.q_upper,
+                         self.ik.damping**2, self.ik.gain, self.ik.max_step)
 
     def solve_ik(self, q0: np.ndarray, p_des: np.ndarray, R_des: np.ndarray, iters: int = 200,
                  tol: float = 1e-10) -> np.ndarray:
@@ -126,3 +125,46 @@ class Kinematics:
             if np.linalg.norm(self.pose_error(q, p_des, R_des)) < tol:
                 break
         return q
+
+
+@njit(cache=True)
+def log3(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad) of the rotation matrix R (3 x 3), as pin.log3 (tested against it)."""
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)  # cos(theta)
+    wx, wy, wz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]  # 2 sin(theta) x axis
+    s = 0.5 * math.sqrt(wx * wx + wy * wy + wz * wz)  # sin(theta)
+    th = math.atan2(s, c)  # well conditioned at 0 and at pi, unlike acos(c)
+    out = np.empty(3)
+    if th < math.pi - 1e-2:
+        k = 0.5 if s < 1e-300 else 0.5 * th / s
+        out[0], out[1], out[2] = k * wx, k * wy, k * wz
+        return out
+    # near pi the skew part vanishes: the axis from the diagonal, signs from the symmetric part
+    d = 1.0 - c
+    a = np.array([math.sqrt(max((R[0, 0] - c) / d, 0.0)), math.sqrt(max((R[1, 1] - c) / d, 0.0)),
+                  math.sqrt(max((R[2, 2] - c) / d, 0.0))])
+    i = int(np.argmax(a))
+    for j in range(3):
+        if j != i:
+            a[j] = math.copysign(a[j], R[i, j] + R[j, i])
+    if (wx, wy, wz)[i] < 0.0:
+        a = -a
+    out[:] = th * a / math.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2)
+    return out
+
+
+@njit(cache=True)
+def _dls_step(J: np.ndarray, H: np.ndarray, q: np.ndarray, p_des: np.ndarray, R_des: np.ndarray,
+              lo: np.ndarray, hi: np.ndarray, damping2: float, gain: float, max_step: float) -> np.ndarray:
+    """Kinematics.ik_step's arithmetic. J: 6 x n world-aligned Jacobian; H: 4 x 4 TCP pose (world)."""
+    err = np.empty(6)
+    err[:3] = gain * (p_des - H[:3, 3])
+    err[3:] = gain * log3(R_des @ np.ascontiguousarray(H[:3, :3].T))
+    A = J @ J.T
+    for i in range(6):
+        A[i, i] += damping2
+    dq = J.T @ np.linalg.solve(A, err)
+    step = np.max(np.abs(dq))
+    if step > max_step:
+        dq *= max_step / step
+    return np.minimum(np.maximum(q + dq, lo), hi)

@@ -12,8 +12,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Protocol
 
-import mujoco
 import numpy as np
+from numba import njit
 
 from . import model as scene_model
 from .backends.base import Backend, BackendError, Reading
@@ -151,19 +151,13 @@ class ControlLoop:
 
     def record(self) -> str:
         """Write the tick into the trace; returns a stop reason if the force is over the safety limit."""
-        out, rd = self.out, self.reading
-        raw = self.raw.tolist()
-        # the filtered force and torque rotated to the world in one product: R [f t] (3 x 2)
-        world = (self.R @ self.filt.reshape(2, 3).T).T.ravel()
-        ref = self._along_normal(self.h_ref)
-        # one row, channels in trace.CHANNELS order (one buffer write instead of 23 array writes)
-        self.trace.write_row(
-            [self.t] + raw + self.filt.tolist() + world.tolist() + self.est.kalman.innovation.tolist()
-            + [self.f_meas, rd.f_true, self.f_d, 1.0, 1.0, out.s, 1.0, 1.0, 1.0, out.s_bin, out.q_b, out.q_k,
-               out.h_pos, out.h_force, out.h_cmd, self.s_path]
-            + self.p.tolist() + _quat(self.R).tolist() + ref.tolist() + self.p_cmd.tolist()
-            + rd.q.tolist() + self.q_cmd.tolist() + [float(out.contact)])
-        f_norm = math.sqrt(raw[0] * raw[0] + raw[1] * raw[1] + raw[2] * raw[2])
+        out = self.out
+        i = self.trace.row()
+        f_norm = _fill_row(
+            self.trace.buf[i], self.t, self.raw, self.filt, self.R, self.est.kalman.innovation,
+            self.f_meas, self.reading.f_true, self.f_d, out.s, out.s_bin, out.q_b, out.q_k, out.h_pos,
+            out.h_force, out.h_cmd, self.s_path, self.p, self.base, self.n, self.h_ref, self.p_cmd,
+            self.reading.q, self.q_cmd, float(out.contact))
         if f_norm > self.scn.safety.force_limit:
             return (f"contact force {f_norm:.1f} N over the safety limit "
                     f"{self.scn.safety.force_limit:.0f} N at t = {self.t:.3f} s")
@@ -247,8 +241,63 @@ def run(
     return result
 
 
-def _quat(R: np.ndarray) -> np.ndarray:
-    """(w, x, y, z) of a rotation matrix."""
+@njit(cache=True)
+def mat2quat(R: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) of a rotation matrix, MuJoCo's mju_mat2Quat (the largest component first, then
+    normalised) compiled so that the trace row is written in one call (tested against MuJoCo's)."""
     q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
-    return q
+    if R[0, 0] + R[1, 1] + R[2, 2] > 0.0:
+        q[0] = 0.5 * math.sqrt(1.0 + R[0, 0] + R[1, 1] + R[2, 2])
+        q[1] = 0.25 * (R[2, 1] - R[1, 2]) / q[0]
+        q[2] = 0.25 * (R[0, 2] - R[2, 0]) / q[0]
+        q[3] = 0.25 * (R[1, 0] - R[0, 1]) / q[0]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        q[1] = 0.5 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q[0] = 0.25 * (R[2, 1] - R[1, 2]) / q[1]
+        q[2] = 0.25 * (R[0, 1] + R[1, 0]) / q[1]
+        q[3] = 0.25 * (R[0, 2] + R[2, 0]) / q[1]
+    elif R[1, 1] > R[2, 2]:
+        q[2] = 0.5 * math.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
+        q[0] = 0.25 * (R[0, 2] - R[2, 0]) / q[2]
+        q[1] = 0.25 * (R[0, 1] + R[1, 0]) / q[2]
+        q[3] = 0.25 * (R[1, 2] + R[2, 1]) / q[2]
+    else:
+        q[3] = 0.5 * math.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
+        q[0] = 0.25 * (R[1, 0] - R[0, 1]) / q[3]
+        q[1] = 0.25 * (R[0, 2] + R[2, 0]) / q[3]
+        q[2] = 0.25 * (R[1, 2] + R[2, 1]) / q[3]
+    return q / math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+
+
+@njit(cache=True)
+def _fill_row(row: np.ndarray, t: float, raw: np.ndarray, filt: np.ndarray, R: np.ndarray, innovation: np.ndarray,
+              f_meas: float, f_true: float, f_des: float, s: float, s_bin: float, q_b: float, q_k: float,
+              h_pos: float, h_force: float, h_cmd: float, s_path: float, p: np.ndarray,
+              base: tuple[float, float, float], n: tuple[float, float, float], h_ref: float, p_cmd: np.ndarray,
+              q: np.ndarray, q_cmd: np.ndarray, contact: float) -> float:
+    """One trace row, channels in trace.CHANNELS order (compiled: one call instead of ~30 numpy ones).
+    R: world <- tcp (= sensor) rotation; base, n: nominal surface point and normal (world).
+    Returns the norm of the compensated force (N) for the safety check."""
+    Rc = np.ascontiguousarray(R)  # a view into Pinocchio's 4 x 4 pose; the products want it contiguous
+    k = 0
+    row[k] = t
+    k += 1
+    row[k:k + 6] = raw
+    row[k + 6:k + 12] = filt
+    row[k + 12:k + 15] = Rc @ filt[:3]  # wrench_world
+    row[k + 15:k + 18] = Rc @ filt[3:]
+    row[k + 18:k + 24] = innovation
+    k += 24
+    for v in (f_meas, f_true, f_des, 1.0, 1.0, s, 1.0, 1.0, 1.0, s_bin, q_b, q_k, h_pos, h_force, h_cmd, s_path):
+        row[k] = v  # f_meas, f_true, f_des, s_w (6), s_bin, q_b, q_k, h_pos, h_force, h_cmd, s_path
+        k += 1
+    row[k:k + 3] = p
+    row[k + 3:k + 7] = mat2quat(Rc)
+    for j in range(3):
+        row[k + 7 + j] = base[j] + h_ref * n[j]  # ref_pos
+    row[k + 10:k + 13] = p_cmd
+    k += 13
+    row[k:k + 6] = q
+    row[k + 6:k + 12] = q_cmd
+    row[k + 12] = contact
+    return math.sqrt(raw[0] ** 2 + raw[1] ** 2 + raw[2] ** 2)

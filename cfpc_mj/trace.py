@@ -74,8 +74,8 @@ class Trace:
     controller and estimator parameters and the run's status (JSON-serialisable).
 
     A new trace keeps all channels in one (capacity, ROW_WIDTH) buffer, `data[name]` being views of
-    its columns, so that a control tick is written with one assignment (`write_row`). A loaded trace
-    holds one array per channel and no buffer."""
+    its columns, so that a control tick fills one row `buf[row()]` (every channel flattened in
+    CHANNELS order). A loaded trace holds one array per channel and no buffer."""
 
     capacity: int
     data: dict[str, np.ndarray] = field(default_factory=dict)
@@ -87,13 +87,6 @@ class Trace:
         if not self.data:
             self.buf = np.full((self.capacity, ROW_WIDTH), np.nan)
             self.data = {k: self.buf[:, a] if not CHANNELS[k] else self.buf[:, a:b] for k, (a, b) in COLUMNS.items()}
-
-    def write_row(self, values: list[float]) -> int:
-        """Append one row: every channel's values flattened in CHANNELS order (ROW_WIDTH floats).
-        Returns the row's index."""
-        i = self.row()
-        self.buf[i] = values
-        return i
 
     def row(self) -> int:
         """Index of the next row to fill; advances `n`."""

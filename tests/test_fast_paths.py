@@ -126,3 +126,17 @@ def test_sensor_noise_drawn_in_blocks_is_the_per_tick_stream():
     std = np.array([scn.sensor.noise_force] * 3 + [scn.sensor.noise_torque] * 3)
     for _ in range(NOISE_BLOCK + 10):  # across a block boundary
         np.testing.assert_array_equal(be._next_noise(), std * rng.standard_normal(6))
+
+
+def test_mat2quat_is_mujocos():
+    from cfpc_mj.runner import mat2quat
+
+    rng = np.random.default_rng(11)
+    for _ in range(2000):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, q)
+        ref = np.empty(4)
+        mujoco.mju_mat2Quat(ref, R)
+        np.testing.assert_allclose(mat2quat(R.reshape(3, 3)), ref, atol=1e-12)

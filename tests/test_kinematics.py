@@ -6,7 +6,7 @@ import pinocchio as pin
 import pytest
 
 from cfpc_mj import model as M
-from cfpc_mj.kinematics import Kinematics
+from cfpc_mj.kinematics import Kinematics, log3
 
 
 @pytest.fixture(scope="module")
@@ -66,3 +66,37 @@ def test_ik_reaches_a_pose(kin):
     p, R = kin.tcp_pose(q_goal)
     q = kin.solve_ik(np.array(M.HOME_Q), p, R)
     assert np.linalg.norm(kin.pose_error(q, p, R)) < 1e-8
+
+
+def _rot(rotvec: np.ndarray) -> np.ndarray:
+    return np.asarray(pin.exp3(np.asarray(rotvec, dtype=float)))
+
+
+def test_log3_matches_the_rotation_vector_and_pinocchio_from_tiny_angles_to_pi():
+    rng = np.random.default_rng(3)
+    for k in range(3000):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        th = [10 ** rng.uniform(-10, -2), rng.uniform(0, np.pi), np.pi - 10 ** rng.uniform(-8, -1)][k % 3]
+        R = _rot(th * axis)
+        np.testing.assert_allclose(log3(R), th * axis, atol=1e-10, rtol=0)
+        np.testing.assert_allclose(log3(R), pin.log3(R), atol=1e-10, rtol=0)
+    R_pi = _rot(np.pi * np.array([0.0, 0.6, 0.8]))  # at pi exactly both signs are right
+    assert abs(abs(log3(R_pi) @ np.array([0.0, 0.6, 0.8])) - np.pi) < 1e-9
+
+
+def test_ik_step_is_the_damped_least_squares_formula(kin):
+    """The compiled step against the formula written with numpy and Pinocchio."""
+    rng = np.random.default_rng(5)
+    q0 = np.array(M.HOME_Q)
+    for _ in range(20):
+        q = q0 + rng.uniform(-0.3, 0.3, 6)
+        p_des = kin.tcp_pose(q)[0] + rng.uniform(-0.01, 0.01, 3)
+        R_des = kin.tcp_pose(q)[1] @ _rot(rng.uniform(-0.05, 0.05, 3))
+        p, R = kin.tcp_pose(q)
+        J = kin.jacobian(q)
+        err = kin.ik.gain * np.concatenate([p_des - p, pin.log3(R_des @ R.T)])
+        dq = J.T @ np.linalg.solve(J @ J.T + kin.ik.damping**2 * np.eye(6), err)
+        dq *= min(1.0, kin.ik.max_step / np.max(np.abs(dq)))
+        ref = np.clip(q + dq, kin.q_lower, kin.q_upper)
+        np.testing.assert_allclose(kin.ik_step(q, p_des, R_des), ref, atol=1e-12, rtol=0)
