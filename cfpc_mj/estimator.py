@@ -53,8 +53,9 @@ class GravityCompensator:
 
 
 # The per-tick arithmetic of the estimator, compiled: on 6- and 12-vectors numpy's per-call overhead
-# (0.5-2 us a call on this machine) is most of the cost of a few operations.
-@njit(cache=True)
+# (0.5-2 us a call on this machine) is most of the cost of a few operations. Explicit signatures
+# (any layout) compile at import, never in the middle of a real-time loop.
+@njit("float64[:](float64[:, :], float64, float64[:])", cache=True)
 def _gravity_wrench(R_ws: np.ndarray, mg: float, com: np.ndarray) -> np.ndarray:
     """[f; c x f] with f = m R^T g, g along world z only (m g_z times the third row of R), about the
     sensor origin in the sensor frame."""
@@ -66,18 +67,32 @@ def _gravity_wrench(R_ws: np.ndarray, mg: float, com: np.ndarray) -> np.ndarray:
     return w
 
 
-@njit(cache=True)
+@njit("float64[:](float64[:], float64[:], float64[:, :], float64, float64[:])", cache=True)
 def _compensate(bias: np.ndarray, reading: np.ndarray, R_ws: np.ndarray, mg: float, com: np.ndarray) -> np.ndarray:
     return bias - reading - _gravity_wrench(R_ws, mg, com)
 
 
-@njit(cache=True)
+@njit("Tuple((float64[:], float64[:]))(float64[:, :], float64[:, :], float64[:], float64[:])", cache=True)
 def _kalman_steady_step(A: np.ndarray, K: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One steady-state Kalman step: x_pred = A x, innovation = y - H x_pred (H picks the first 6),
-    x = x_pred + K innovation. Returns (x, innovation)."""
-    x_pred = A @ x
-    innovation = y - x_pred[:6]
-    return x_pred + K @ innovation, innovation
+    """One steady-state Kalman step: x_pred = A x, innovation = y - H x_pred (H picks the first m of
+    the n states), x = x_pred + K innovation. Returns (x, innovation). Plain loops (12 x 12)."""
+    n, m = x.shape[0], y.shape[0]
+    x_pred = np.empty(n)
+    for i in range(n):
+        v = 0.0
+        for j in range(n):
+            v += A[i, j] * x[j]
+        x_pred[i] = v
+    innovation = np.empty(m)
+    for i in range(m):
+        innovation[i] = y[i] - x_pred[i]
+    x_new = np.empty(n)
+    for i in range(n):
+        v = x_pred[i]
+        for j in range(m):
+            v += K[i, j] * innovation[j]
+        x_new[i] = v
+    return x_new, innovation
 
 
 @dataclass(frozen=True)

@@ -113,7 +113,7 @@ class Kinematics:
         H = pin.updateFramePlacement(self.model, self.data, self.tcp_id).homogeneous
         J = pin.getFrameJacobian(self.model, self.data, self.tcp_id, pin.LOCAL_WORLD_ALIGNED)
         return _dls_step(J, H, np.asarray(q, dtype=float), np.asarray(p_des, dtype=float),
-                         np.ascontiguousarray(R_des, dtype=float), self.q_lower, self.q_upper,
+                         np.asarray(R_des, dtype=float), self.q_lower, self.q_upper,
                          self.ik.damping**2, self.ik.gain, self.ik.max_step)
 
     def solve_ik(self, q0: np.ndarray, p_des: np.ndarray, R_des: np.ndarray, iters: int = 200,
@@ -127,7 +127,8 @@ class Kinematics:
         return q
 
 
-@njit(cache=True)
+# Explicit signatures (any layout): compiled at import, never in the middle of a real-time loop.
+@njit("float64[:](float64[:, :])", cache=True)
 def log3(R: np.ndarray) -> np.ndarray:
     """Rotation vector (rad) of the rotation matrix R (3 x 3), as pin.log3 (tested against it)."""
     c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)  # cos(theta)
@@ -139,32 +140,91 @@ def log3(R: np.ndarray) -> np.ndarray:
         k = 0.5 if s < 1e-300 else 0.5 * th / s
         out[0], out[1], out[2] = k * wx, k * wy, k * wz
         return out
-    # near pi the skew part vanishes: the axis from the diagonal, signs from the symmetric part
+    # near pi the skew part vanishes: the axis from the diagonal (its largest component taken
+    # positive, the sign of the others from the symmetric part), the overall sign from the skew part
     d = 1.0 - c
-    a = np.array([math.sqrt(max((R[0, 0] - c) / d, 0.0)), math.sqrt(max((R[1, 1] - c) / d, 0.0)),
-                  math.sqrt(max((R[2, 2] - c) / d, 0.0))])
-    i = int(np.argmax(a))
-    for j in range(3):
-        if j != i:
-            a[j] = math.copysign(a[j], R[i, j] + R[j, i])
-    if (wx, wy, wz)[i] < 0.0:
-        a = -a
-    out[:] = th * a / math.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2)
+    ax = math.sqrt(max((R[0, 0] - c) / d, 0.0))
+    ay = math.sqrt(max((R[1, 1] - c) / d, 0.0))
+    az = math.sqrt(max((R[2, 2] - c) / d, 0.0))
+    if ax >= ay and ax >= az:
+        ay, az = math.copysign(ay, R[0, 1] + R[1, 0]), math.copysign(az, R[0, 2] + R[2, 0])
+        flip = wx < 0.0
+    elif ay >= az:
+        ax, az = math.copysign(ax, R[0, 1] + R[1, 0]), math.copysign(az, R[1, 2] + R[2, 1])
+        flip = wy < 0.0
+    else:
+        ax, ay = math.copysign(ax, R[0, 2] + R[2, 0]), math.copysign(ay, R[1, 2] + R[2, 1])
+        flip = wz < 0.0
+    k = (-th if flip else th) / math.sqrt(ax * ax + ay * ay + az * az)
+    out[0], out[1], out[2] = k * ax, k * ay, k * az
     return out
 
 
-@njit(cache=True)
+@njit("float64[:](float64[:, :], float64[:])", cache=True)
+def _cholesky_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with A x = b for a symmetric positive definite A (n x n, small): Cholesky A = L L^T, then two
+    triangular solves. Written out because numba's np.linalg.solve takes ~10 s to compile."""
+    n = b.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        L[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        v = b[i]
+        for k in range(i):
+            v -= L[i, k] * y[k]
+        y[i] = v / L[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        v = y[i]
+        for k in range(i + 1, n):
+            v -= L[k, i] * x[k]
+        x[i] = v / L[i, i]
+    return x
+
+
+@njit("float64[:](float64[:, :], float64[:, :], float64[:], float64[:], float64[:, :], float64[:], float64[:], "
+      "float64, float64, float64)", cache=True)
 def _dls_step(J: np.ndarray, H: np.ndarray, q: np.ndarray, p_des: np.ndarray, R_des: np.ndarray,
               lo: np.ndarray, hi: np.ndarray, damping2: float, gain: float, max_step: float) -> np.ndarray:
-    """Kinematics.ik_step's arithmetic. J: 6 x n world-aligned Jacobian; H: 4 x 4 TCP pose (world)."""
+    """Kinematics.ik_step's arithmetic. J: 6 x n world-aligned Jacobian; H: 4 x 4 TCP pose (world).
+    Plain loops: these sizes need no BLAS, and numba compiles loops in a fraction of the time."""
+    n = q.shape[0]
+    R_err = np.empty((3, 3))  # R_des R^T
+    for i in range(3):
+        for j in range(3):
+            R_err[i, j] = R_des[i, 0] * H[j, 0] + R_des[i, 1] * H[j, 1] + R_des[i, 2] * H[j, 2]
+    w = log3(R_err)
     err = np.empty(6)
-    err[:3] = gain * (p_des - H[:3, 3])
-    err[3:] = gain * log3(R_des @ np.ascontiguousarray(H[:3, :3].T))
-    A = J @ J.T
+    for i in range(3):
+        err[i] = gain * (p_des[i] - H[i, 3])
+        err[3 + i] = gain * w[i]
+    A = np.empty((6, 6))  # J J^T + damping^2 I
     for i in range(6):
-        A[i, i] += damping2
-    dq = J.T @ np.linalg.solve(A, err)
-    step = np.max(np.abs(dq))
-    if step > max_step:
-        dq *= max_step / step
-    return np.minimum(np.maximum(q + dq, lo), hi)
+        for j in range(6):
+            v = 0.0
+            for k in range(n):
+                v += J[i, k] * J[j, k]
+            A[i, j] = v + (damping2 if i == j else 0.0)
+    x = _cholesky_solve(A, err)
+    dq = np.empty(n)
+    step = 0.0
+    for k in range(n):
+        v = 0.0
+        for i in range(6):
+            v += J[i, k] * x[i]
+        dq[k] = v
+        step = max(step, abs(v))
+    scale = max_step / step if step > max_step else 1.0
+    out = np.empty(n)
+    for k in range(n):
+        out[k] = min(max(q[k] + scale * dq[k], lo[k]), hi[k])
+    return out

@@ -241,7 +241,8 @@ def run(
     return result
 
 
-@njit(cache=True)
+# Explicit signatures (any layout): compiled at import, never in the middle of a real-time loop.
+@njit("float64[:](float64[:, :])", cache=True)
 def mat2quat(R: np.ndarray) -> np.ndarray:
     """(w, x, y, z) of a rotation matrix, MuJoCo's mju_mat2Quat (the largest component first, then
     normalised) compiled so that the trace row is written in one call (tested against MuJoCo's)."""
@@ -269,7 +270,9 @@ def mat2quat(R: np.ndarray) -> np.ndarray:
     return q / math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
 
 
-@njit(cache=True)
+@njit("float64(float64[:], float64, float64[:], float64[:], float64[:, :], float64[:], float64, float64, float64, "
+      "float64, float64, float64, float64, float64, float64, float64, float64, float64[:], UniTuple(float64, 3), "
+      "UniTuple(float64, 3), float64, float64[:], float64[:], float64[:], float64)", cache=True)
 def _fill_row(row: np.ndarray, t: float, raw: np.ndarray, filt: np.ndarray, R: np.ndarray, innovation: np.ndarray,
               f_meas: float, f_true: float, f_des: float, s: float, s_bin: float, q_b: float, q_k: float,
               h_pos: float, h_force: float, h_cmd: float, s_path: float, p: np.ndarray,
@@ -278,21 +281,21 @@ def _fill_row(row: np.ndarray, t: float, raw: np.ndarray, filt: np.ndarray, R: n
     """One trace row, channels in trace.CHANNELS order (compiled: one call instead of ~30 numpy ones).
     R: world <- tcp (= sensor) rotation; base, n: nominal surface point and normal (world).
     Returns the norm of the compensated force (N) for the safety check."""
-    Rc = np.ascontiguousarray(R)  # a view into Pinocchio's 4 x 4 pose; the products want it contiguous
     k = 0
     row[k] = t
     k += 1
     row[k:k + 6] = raw
     row[k + 6:k + 12] = filt
-    row[k + 12:k + 15] = Rc @ filt[:3]  # wrench_world
-    row[k + 15:k + 18] = Rc @ filt[3:]
+    for i in range(3):  # wrench_world: R f and R tau
+        row[k + 12 + i] = R[i, 0] * filt[0] + R[i, 1] * filt[1] + R[i, 2] * filt[2]
+        row[k + 15 + i] = R[i, 0] * filt[3] + R[i, 1] * filt[4] + R[i, 2] * filt[5]
     row[k + 18:k + 24] = innovation
     k += 24
     for v in (f_meas, f_true, f_des, 1.0, 1.0, s, 1.0, 1.0, 1.0, s_bin, q_b, q_k, h_pos, h_force, h_cmd, s_path):
         row[k] = v  # f_meas, f_true, f_des, s_w (6), s_bin, q_b, q_k, h_pos, h_force, h_cmd, s_path
         k += 1
     row[k:k + 3] = p
-    row[k + 3:k + 7] = mat2quat(Rc)
+    row[k + 3:k + 7] = mat2quat(R)
     for j in range(3):
         row[k + 7 + j] = base[j] + h_ref * n[j]  # ref_pos
     row[k + 10:k + 13] = p_cmd

@@ -140,3 +140,38 @@ def test_mat2quat_is_mujocos():
         ref = np.empty(4)
         mujoco.mju_mat2Quat(ref, R)
         np.testing.assert_allclose(mat2quat(R.reshape(3, 3)), ref, atol=1e-12)
+
+
+def test_sensor_model_kernel_is_bias_noise_and_rounding_to_the_resolution():
+    from cfpc_mj.backends.sim import _sensor_sample
+
+    rng = np.random.default_rng(2)
+    quant = np.array([0.015, 0.015, 0.0, 0.0003, 0.0, 0.0003])  # a zero resolution: no rounding there
+    for _ in range(500):
+        ideal, bias, noise = rng.normal(0, 20, 6), rng.normal(0, 1, 6), rng.normal(0, 0.2, 6)
+        w = ideal + bias + noise
+        ref = np.where(quant > 0, np.round(w / np.where(quant > 0, quant, 1.0)) * quant, w)
+        np.testing.assert_array_equal(_sensor_sample(ideal, bias, noise, quant), ref)
+
+
+def test_friction_kernel_is_the_regularised_coulomb_formula():
+    from cfpc_mj.backends.sim import FRICTION_V_EPS, _add_friction
+
+    rng = np.random.default_rng(4)
+    nbody, nv = 5, 8
+    for _ in range(200):
+        xf = np.zeros((nbody, 6))
+        xipos, qvel = rng.normal(size=(nbody, 3)), rng.normal(0, 0.05, nv)
+        ja, jb = rng.normal(size=(3, nv)), rng.normal(size=(3, nv))
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        frame = np.concatenate([n, rng.normal(size=6)])
+        pos, fn, mu = rng.normal(size=3), rng.uniform(0.1, 30), rng.uniform(0.05, 0.8)
+        _add_friction(xf, xipos, qvel, ja, jb, 1, 3, frame, pos, fn, mu, FRICTION_V_EPS)
+        v = (ja - jb) @ qvel
+        vt = v - (v @ n) * n
+        f = -mu * fn * vt / np.sqrt(vt @ vt + FRICTION_V_EPS**2)
+        np.testing.assert_allclose(xf[1], np.concatenate([f, np.cross(pos - xipos[1], f)]), atol=1e-12)
+        np.testing.assert_allclose(xf[3], np.concatenate([-f, np.cross(pos - xipos[3], -f)]), atol=1e-12)
+        assert not xf[[0, 2, 4]].any()
+        assert abs(f @ n) < 1e-12 and np.linalg.norm(f) <= mu * fn  # tangential, never above Coulomb

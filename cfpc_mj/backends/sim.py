@@ -19,6 +19,7 @@ from collections import deque
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from .. import model as scene_model
 from ..scenario import Scenario
@@ -91,16 +92,12 @@ class SimBackend:
         self._noise = np.array([sc.noise_force] * 3 + [sc.noise_torque] * 3)
         self._quant = np.array([sc.quant_force] * 3 + [sc.quant_torque] * 3)
         self._bias = np.array([*sc.bias_force, *sc.bias_torque])
-        self._quant_mask = self._quant > 0
-        self._any_quant = bool(np.any(self._quant_mask))
-        self._all_quant = bool(np.all(self._quant_mask))
-        self._quant_safe = np.where(self._quant > 0, self._quant, 1.0)
         self._rng = np.random.default_rng(scn.seed if seed is None else seed)
         self._noise_buf = np.empty((0, 6))
         self._noise_i = 0
         # force then torque, adjacent in sensordata (the model declares them in that order): one slice
         self._ft_sl = (slice(self._f_adr, self._f_adr + 6) if self._t_adr == self._f_adr + 3 else
-                       np.r_[self._f_adr:self._f_adr + 3, self._t_adr:self._t_adr + 3])
+                       np.r_[self._f_adr:self._f_adr + 3, self._t_adr:self._t_adr + 3].astype(np.intp))
         # The F/T sensor is only read after a tick's last physics step: the steps before it run with
         # sensors off (sensors do not feed back into the dynamics; the sensor stage costs ~25% of a step).
         self._flags_on = m.opt.disableflags
@@ -108,7 +105,7 @@ class SimBackend:
         self._lag: deque[np.ndarray] = deque(maxlen=sc.lag_ticks + 1)
         self._cf = np.zeros(6)
         self._mu = scn.surface.friction
-        self._tool_body = m.geom_bodyid[self._tool_geom]
+        self._tool_body = int(m.geom_bodyid[self._tool_geom])
         self._jac_a = np.zeros((3, m.nv))
         self._jac_b = np.zeros((3, m.nv))
 
@@ -138,12 +135,8 @@ class SimBackend:
 
     def _sample(self) -> None:
         """One F/T sample of the sensor model, into the delay line (once per control tick)."""
-        w = self.data.sensordata[self._ft_sl] + self._bias + self._next_noise()
-        if self._all_quant:
-            w = np.rint(w / self._quant) * self._quant  # np.round's wrapper ends in rint
-        elif self._any_quant:
-            w = np.where(self._quant_mask, np.round(w / self._quant_safe) * self._quant_safe, w)
-        self._lag.append(w)
+        self._lag.append(_sensor_sample(self.data.sensordata[self._ft_sl], self._bias, self._next_noise(),
+                                        self._quant))
 
     def read(self) -> Reading:
         d = self.data
@@ -151,7 +144,7 @@ class SimBackend:
                        wrench=self._lag[0], f_true=self.contact_force())  # samples are never modified
 
     def command(self, q_target: np.ndarray) -> None:
-        self.data.ctrl[self._act_sl] = np.minimum(np.maximum(q_target, self._ctrl_lo), self._ctrl_hi)
+        self.data.ctrl[self._act_sl] = _clip(np.asarray(q_target, dtype=float), self._ctrl_lo, self._ctrl_hi)
 
     def step(self) -> None:
         m, d, opt = self.model, self.data, self.model.opt
@@ -165,16 +158,13 @@ class SimBackend:
 
     def _apply_friction(self) -> None:
         """Regularised Coulomb friction at the tool contact, as applied wrenches (see module doc).
-
-        Scalar float arithmetic on purpose: on 3-vectors it is several times faster than numpy's
-        per-call overhead, and this runs every tick or physics step."""
+        The arithmetic is a compiled kernel (`_add_friction`): this runs every tick or physics step."""
         d, m = self.data, self.model
         xf = d.xfrc_applied
         xf[:] = 0.0
         if self._mu <= 0.0:
             return
         tool = self._tool_geom
-        wrenches: dict[int, list[float]] = {}  # body -> applied wrench, summed over contacts
         for i in range(d.ncon):
             c = d.contact[i]
             g1, g2 = c.geom1, c.geom2
@@ -186,27 +176,11 @@ class SimBackend:
             if fn <= 0.0:
                 continue
             pos = c.pos
-            wp_body = m.geom_bodyid[g1 if g2 == tool else g2]
+            wp_body = int(m.geom_bodyid[g1 if g2 == tool else g2])
             mujoco.mj_jac(m, d, self._jac_a, None, pos, self._tool_body)
             mujoco.mj_jac(m, d, self._jac_b, None, pos, wp_body)
-            vx, vy, vz = ((self._jac_a - self._jac_b) @ d.qvel).tolist()  # relative velocity, tool - workpiece
-            nx, ny, nz = c.frame[:3].tolist()
-            vn = vx * nx + vy * ny + vz * nz
-            tx, ty, tz = vx - vn * nx, vy - vn * ny, vz - vn * nz
-            scale = -self._mu * fn / math.sqrt(tx * tx + ty * ty + tz * tz + FRICTION_V_EPS**2)
-            fx, fy, fz = scale * tx, scale * ty, scale * tz
-            px, py, pz = pos.tolist()
-            # xfrc_applied (a wrench at the body's centre of mass), not qfrc_applied: MuJoCo's force
-            # sensors see Cartesian applied wrenches, so the F/T sensor feels the friction
-            for body, sign in ((self._tool_body, 1.0), (int(wp_body), -1.0)):
-                cx, cy, cz = d.xipos[body].tolist()
-                rx, ry, rz = px - cx, py - cy, pz - cz
-                gx, gy, gz = sign * fx, sign * fy, sign * fz
-                w = [gx, gy, gz, ry * gz - rz * gy, rz * gx - rx * gz, rx * gy - ry * gx]
-                prev = wrenches.get(body)
-                wrenches[body] = w if prev is None else [a + b for a, b in zip(prev, w, strict=True)]
-        for body, w in wrenches.items():
-            xf[body] = w
+            _add_friction(xf, d.xipos, d.qvel, self._jac_a, self._jac_b, self._tool_body, wp_body, c.frame, pos,
+                          fn, self._mu, FRICTION_V_EPS)
 
     def close(self) -> None:
         pass
@@ -245,3 +219,54 @@ class SimBackend:
         fx, fy, fz = self._contact_force_world()
         zx, zy, zz = self.data.site_xmat[self._tcp, 2::3].tolist()  # tool z axis: column 2 of the rotation
         return -(fx * zx + fy * zy + fz * zz)
+
+
+@njit("void(float64[:, :], float64[:, :], float64[:], float64[:, :], float64[:, :], int64, int64, float64[:], "
+      "float64[:], float64, float64, float64)", cache=True)
+def _add_friction(xfrc: np.ndarray, xipos: np.ndarray, qvel: np.ndarray, jac_tool: np.ndarray, jac_wp: np.ndarray,
+                  tool_body: int, wp_body: int, frame: np.ndarray, pos: np.ndarray, fn: float, mu: float,
+                  v_eps: float) -> None:
+    """Add one contact's friction to xfrc (nbody x 6, world: force, torque about each body's centre of
+    mass xipos). F_t = -mu fn v_t / sqrt(|v_t|^2 + v_eps^2) on the tool, -F_t on the workpiece, at
+    the contact point pos; v_t: the tool-minus-workpiece velocity there (jac_tool, jac_wp: 3 x nv
+    point Jacobians) without its part along the contact normal frame[:3]. N, m, m/s."""
+    v = np.zeros(3)
+    for i in range(3):
+        for j in range(qvel.shape[0]):
+            v[i] += (jac_tool[i, j] - jac_wp[i, j]) * qvel[j]
+    vn = v[0] * frame[0] + v[1] * frame[1] + v[2] * frame[2]
+    t = np.empty(3)
+    for i in range(3):
+        t[i] = v[i] - vn * frame[i]
+    scale = -mu * fn / math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + v_eps * v_eps)
+    # xfrc_applied (a wrench at the body's centre of mass), not qfrc_applied: MuJoCo's force
+    # sensors see Cartesian applied wrenches, so the F/T sensor feels the friction
+    for body, sign in ((tool_body, 1.0), (wp_body, -1.0)):
+        gx, gy, gz = sign * scale * t[0], sign * scale * t[1], sign * scale * t[2]
+        rx, ry, rz = pos[0] - xipos[body, 0], pos[1] - xipos[body, 1], pos[2] - xipos[body, 2]
+        xfrc[body, 0] += gx
+        xfrc[body, 1] += gy
+        xfrc[body, 2] += gz
+        xfrc[body, 3] += ry * gz - rz * gy
+        xfrc[body, 4] += rz * gx - rx * gz
+        xfrc[body, 5] += rx * gy - ry * gx
+
+
+# The sensor model's and the servo command's arithmetic, compiled (numpy costs ~1 us a call on
+# 6-vectors); explicit signatures compile at import.
+@njit("float64[:](float64[:], float64[:], float64[:], float64[:])", cache=True)
+def _sensor_sample(ideal: np.ndarray, bias: np.ndarray, noise: np.ndarray, quant: np.ndarray) -> np.ndarray:
+    """ideal + bias + noise, rounded to the resolution quant where quant > 0 (half to even, as np.round)."""
+    w = np.empty(ideal.shape[0])
+    for i in range(w.shape[0]):
+        v = ideal[i] + bias[i] + noise[i]
+        w[i] = np.rint(v / quant[i]) * quant[i] if quant[i] > 0.0 else v
+    return w
+
+
+@njit("float64[:](float64[:], float64[:], float64[:])", cache=True)
+def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        out[i] = min(max(x[i], lo[i]), hi[i])
+    return out
