@@ -182,5 +182,22 @@ class WrenchEstimator:
         self.kalman.reset(np.zeros(6))
 
     def step(self, reading: np.ndarray, R_ws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        raw = self.gravity.compensate(reading, R_ws)
-        return raw, self.kalman.update(raw)
+        """(compensated, filtered) wrench of one raw reading at rotation R_ws; the same as
+        gravity.compensate then kalman.update, in one compiled call on the steady-state path."""
+        g, k = self.gravity, self.kalman
+        if not k.params.steady_state:
+            raw = g.compensate(reading, R_ws)
+            return raw, k.update(raw)
+        raw, k.x, k.innovation = _compensate_and_filter(np.asarray(reading, dtype=float), R_ws, g.bias, g._mg,
+                                                        g._com, k.A, k.K_ss, k.x)
+        return raw, k.x[:6]
+
+
+@njit("Tuple((float64[:], float64[:], float64[:]))(float64[:], float64[:, :], float64[:], float64, float64[:], "
+      "float64[:, :], float64[:, :], float64[:])", cache=True)
+def _compensate_and_filter(reading: np.ndarray, R_ws: np.ndarray, bias: np.ndarray, mg: float, com: np.ndarray,
+                           A: np.ndarray, K: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """WrenchEstimator.step on the steady-state path: (compensated wrench, new state, innovation)."""
+    raw = _compensate(bias, reading, R_ws, mg, com)
+    x_new, innovation = _kalman_steady_step(A, K, x, raw)
+    return raw, x_new, innovation

@@ -99,6 +99,7 @@ class ControlLoop:
         self.q_start = kinematics.solve_ik(np.array(scene_model.HOME_Q), p0, tool_rotation(self.nominal, s0))
         self.q_cmd = self.q_start.copy()
         self.t_start = 0.0
+        self._s_frame = float("nan")  # path coordinate of the surface frame held in base, n, R_cmd
 
     def start(self) -> Reading:
         """Bring the arm to the start pose, hold still and zero the sensor there (ZERO_TICKS ticks)."""
@@ -135,11 +136,13 @@ class ControlLoop:
         self.s_path, self.h_ref = self.planner.update(self.t, self.ctl.contact)
         self.f_d = self.f_d_of(self.t - self.planner.t_contact)
         self.out = self.ctl.step(self.f_meas, self.f_d, self.h_ref)
-        # nominal surface point and normal (world) as floats: 3-vector numpy costs more than the math
-        self.base = self.nominal.point_xyz(self.s_path)
-        self.n = self.nominal.normal_xyz(self.s_path)
+        if self.s_path != self._s_frame:  # s moves only in the traverse: until then the frame is the same
+            self._s_frame = self.s_path
+            # nominal surface point and normal (world) as floats: 3-vector numpy costs more than the math
+            self.base = self.nominal.point_xyz(self.s_path)
+            self.n = self.nominal.normal_xyz(self.s_path)
+            self.R_cmd = tool_rotation(self.nominal, self.s_path)
         self.p_cmd = self._along_normal(self.out.h_cmd)
-        self.R_cmd = tool_rotation(self.nominal, self.s_path)
 
     def _along_normal(self, h: float) -> np.ndarray:
         """The point at height h (m) above the nominal surface point of this tick (world, m)."""

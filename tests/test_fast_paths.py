@@ -175,3 +175,41 @@ def test_friction_kernel_is_the_regularised_coulomb_formula():
         np.testing.assert_allclose(xf[3], np.concatenate([-f, np.cross(pos - xipos[3], -f)]), atol=1e-12)
         assert not xf[[0, 2, 4]].any()
         assert abs(f @ n) < 1e-12 and np.linalg.norm(f) <= mu * fn  # tangential, never above Coulomb
+
+
+@pytest.mark.parametrize("name,rate", [("slope", 500.0), ("stepped", 125.0)])
+def test_ground_truth_force_from_cfrc_ext_is_the_contact_by_contact_sum(name, rate):
+    d = load_scenario(name).model_dump()
+    d["timing"]["control_rate"] = rate
+    d["timing"]["duration"] = 4.0
+    scn = type(load_scenario(name)).model_validate(d)
+    backend = SimBackend(scn)
+    loop = ControlLoop(scn, default_controller(scn, "cfpc"), "constant", backend, kalman_for(scn), ToolParams(),
+                       Kinematics())
+    loop.start()
+    seen = 0.0
+    for _ in range(loop.n_ticks):
+        assert loop.tick() == ""
+        z_tool = backend.data.site_xmat[backend._tcp].reshape(3, 3)[:, 2]
+        ref = -float(backend.contact_force_world() @ z_tool)
+        assert backend.contact_force() == pytest.approx(ref, abs=1e-9)
+        seen = max(seen, ref)
+    assert seen > 5.0  # the run pressed on the surface
+
+
+def test_fused_estimator_step_is_compensate_then_filter():
+    from cfpc_mj.estimator import KalmanParams, WrenchEstimator
+
+    rng = np.random.default_rng(8)
+    a, b = WrenchEstimator(KalmanParams(), 0.002), WrenchEstimator(KalmanParams(), 0.002)
+    R0 = tool_rotation(nominal_surface(load_scenario("slope")), 0.0)
+    for e in (a, b):
+        e.zero(np.ones((5, 6)), R0)
+    for _ in range(300):
+        reading = rng.normal(0, 5, 6)
+        raw_a, filt_a = a.step(reading, R0)
+        raw_b = b.gravity.compensate(reading, R0)
+        filt_b = b.kalman.update(raw_b)
+        np.testing.assert_array_equal(raw_a, raw_b)
+        np.testing.assert_array_equal(filt_a, filt_b)
+        np.testing.assert_array_equal(a.kalman.innovation, b.kalman.innovation)

@@ -187,37 +187,28 @@ class SimBackend:
 
     # -- ground truth ------------------------------------------------------------------------------
     def contact_force_world(self) -> np.ndarray:
-        """Total force (N, world) the workpiece exerts on the tool's disc face."""
-        return np.array(self._contact_force_world())
-
-    def _contact_force_world(self) -> tuple[float, float, float]:
-        """contact_force_world as floats (it runs every tick: no numpy on 3-vectors)."""
-        d, tool = self.data, self._tool_geom
-        fx = fy = fz = 0.0
+        """Total force (N, world) the workpiece exerts on the tool's disc face, contact by contact."""
+        d, m = self.data, self.model
+        total = np.zeros(3)
         for i in range(d.ncon):
             c = d.contact[i]
-            g2 = c.geom2
-            if c.geom1 != tool and g2 != tool:
+            if c.geom1 != self._tool_geom and c.geom2 != self._tool_geom:
                 continue
-            if c.dim == 1:  # frictionless: the force is the normal row's, along the frame's normal
-                if c.efc_address < 0:
-                    continue
-                fn = float(d.efc_force[c.efc_address])
-                nx, ny, nz = c.frame[:3].tolist()
-                ax, ay, az = fn * nx, fn * ny, fn * nz
-            else:
-                mujoco.mj_contactForce(self.model, d, i, self._cf)
-                ax, ay, az = (c.frame.reshape(3, 3).T @ self._cf[:3]).tolist()
-            sign = 1.0 if g2 == tool else -1.0  # the contact force is on geom2, world frame
-            fx, fy, fz = fx + sign * ax, fy + sign * ay, fz + sign * az
-        return fx, fy, fz
+            mujoco.mj_contactForce(m, d, i, self._cf)
+            f_world = c.frame.reshape(3, 3).T @ self._cf[:3]  # force on geom2, world
+            total += f_world if c.geom2 == self._tool_geom else -f_world
+        return total
 
     def contact_force(self) -> float:
-        """Compressive contact force along the tool axis (N)."""
-        if self.data.ncon == 0:
-            return 0.0
-        fx, fy, fz = self._contact_force_world()
-        zx, zy, zz = self.data.site_xmat[self._tcp, 2::3].tolist()  # tool z axis: column 2 of the rotation
+        """Compressive contact force along the tool axis (N).
+
+        From MuJoCo's own sum over the disc's contacts: cfrc_ext (the external force on the disc body,
+        world frame) minus the friction this backend put into xfrc_applied. cfrc_ext is computed with
+        the F/T sensor (sensors on at a tick's last step, see step); equal to the contact-by-contact
+        sum `contact_force_world` to 1e-15 N (tested) and a few us cheaper a tick."""
+        d, b = self.data, self._tool_body
+        fx, fy, fz = (d.cfrc_ext[b, 3:6] - d.xfrc_applied[b, :3]).tolist()
+        zx, zy, zz = d.site_xmat[self._tcp, 2::3].tolist()  # tool z axis: column 2 of the rotation
         return -(fx * zx + fy * zy + fz * zz)
 
 
