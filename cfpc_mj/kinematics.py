@@ -76,10 +76,6 @@ class Kinematics:
                           parent.placement * local, pin.FrameType.OP_FRAME)
         return self.model.addFrame(frame)
 
-    def _update(self, q: np.ndarray) -> None:
-        pin.forwardKinematics(self.model, self.data, q)
-        pin.updateFramePlacement(self.model, self.data, self.tcp_id)
-
     def tcp_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """TCP position (m, world) and rotation matrix (world <- tcp) at joint angles q (rad)."""
         pin.forwardKinematics(self.model, self.data, q)
@@ -163,7 +159,7 @@ def log3(R: np.ndarray) -> np.ndarray:
 @njit("float64[:](float64[:, :], float64[:])", cache=True)
 def _cholesky_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """x with A x = b for a symmetric positive definite A (n x n, small): Cholesky A = L L^T, then two
-    triangular solves. Written out because numba's np.linalg.solve takes ~10 s to compile."""
+    triangular solves. Written out: numba's np.linalg.solve took 8-12 s to compile here."""
     n = b.shape[0]
     L = np.zeros((n, n))
     for j in range(n):

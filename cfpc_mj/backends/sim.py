@@ -205,7 +205,7 @@ class SimBackend:
         From MuJoCo's own sum over the disc's contacts: cfrc_ext (the external force on the disc body,
         world frame) minus the friction this backend put into xfrc_applied. cfrc_ext is computed with
         the F/T sensor (sensors on at a tick's last step, see step); equal to the contact-by-contact
-        sum `contact_force_world` to 1e-15 N (tested) and a few us cheaper a tick."""
+        sum `contact_force_world` (1e-15 N apart in runs; tested to 1e-9 N) and a few us cheaper a tick."""
         d, b = self.data, self._tool_body
         fx, fy, fz = (d.cfrc_ext[b, 3:6] - d.xfrc_applied[b, :3]).tolist()
         zx, zy, zz = d.site_xmat[self._tcp, 2::3].tolist()  # tool z axis: column 2 of the rotation
