@@ -60,8 +60,8 @@ def test_record_writes_each_channel_with_its_quantity():
 
 @pytest.mark.parametrize("kind", SURFACE_KINDS)
 def test_tool_rotation_is_a_rotation_pointing_into_the_surface(kind):
-    scn = load_scenario("curved" if kind == "curved" else "slope" if kind == "slope" else "plane")
-    surf = nominal_surface(scn)
+    surf = nominal_surface(load_scenario(kind))  # a built-in scenario of each kind
+    assert surf.kind == kind
     for s in (-0.05, 0.0, 0.03, 0.08):
         R = tool_rotation(surf, s)
         np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
