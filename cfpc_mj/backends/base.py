@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 
 
-@dataclass
+@dataclass(slots=True)
 class Reading:
     """One sample. t: s since start. q: joint angles (rad). qd: joint velocities (rad/s).
     wrench: raw F/T reading [Fx Fy Fz Tx Ty Tz] (N, N m) in the sensor frame, as the sensor gives it

@@ -206,10 +206,8 @@ class SimBackend:
         world frame) minus the friction this backend put into xfrc_applied. cfrc_ext is computed with
         the F/T sensor (sensors on at a tick's last step, see step); equal to the contact-by-contact
         sum `contact_force_world` (1e-15 N apart in runs; tested to 1e-9 N) and a few us cheaper a tick."""
-        d, b = self.data, self._tool_body
-        fx, fy, fz = (d.cfrc_ext[b, 3:6] - d.xfrc_applied[b, :3]).tolist()
-        zx, zy, zz = d.site_xmat[self._tcp, 2::3].tolist()  # tool z axis: column 2 of the rotation
-        return -(fx * zx + fy * zy + fz * zz)
+        d = self.data
+        return _axial_contact_force(d.cfrc_ext, d.xfrc_applied, d.site_xmat, self._tool_body, self._tcp)
 
 
 @njit("void(float64[:, :], float64[:, :], float64[:], float64[:, :], float64[:, :], int64, int64, float64[:], "
@@ -241,6 +239,17 @@ def _add_friction(xfrc: np.ndarray, xipos: np.ndarray, qvel: np.ndarray, jac_too
         xfrc[body, 3] += ry * gz - rz * gy
         xfrc[body, 4] += rz * gx - rx * gz
         xfrc[body, 5] += rx * gy - ry * gx
+
+
+@njit("float64(float64[:, :], float64[:, :], float64[:, :], int64, int64)", cache=True)
+def _axial_contact_force(cfrc_ext: np.ndarray, xfrc: np.ndarray, site_xmat: np.ndarray, body: int,
+                         site: int) -> float:
+    """-(F . z): F the external force on `body` less the applied one (world, N), z the third column
+    of `site`'s rotation (row-major 3 x 3 in site_xmat)."""
+    f = 0.0
+    for i in range(3):
+        f -= (cfrc_ext[body, 3 + i] - xfrc[body, i]) * site_xmat[site, 3 * i + 2]
+    return f
 
 
 # The sensor model's and the servo command's arithmetic, compiled (numpy costs ~1 us a call on
