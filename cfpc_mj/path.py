@@ -86,6 +86,6 @@ def tool_rotation(surface: SurfaceGeometry, s: float) -> np.ndarray:
     """Tool orientation (world <- tool) normal to the surface at s: z into the surface, x along +s."""
     nx, ny, nz = surface.normal_xyz(s)
     zx, zy, zz = -nx, -ny, -nz
-    xx, xy, xz = nz, 0.0, -nx  # the tangent (surfaces curve in the world x-z plane only)
+    xx, xy, xz = surface.tangent_xyz(s)
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx  # y = z x x
     return np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])

@@ -14,7 +14,7 @@ phi being the angle between the normal and the mount axis.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -66,10 +66,6 @@ class SurfaceGeometry:
         """Unit axis of the workpiece's compliant slide (world): the plane/slope normal, else z."""
         return np.array(self._axis)
 
-    def shifted(self, offset: float) -> SurfaceGeometry:
-        """The same surface moved by `offset` (m) along the mount axis."""
-        return replace(self, offset=self.offset + offset)
-
     def point_xyz(self, s: float) -> tuple[float, float, float]:
         """Surface point (world, m) at path coordinate s (m), as floats."""
         bx, by, bz = self._base_xyz
@@ -101,10 +97,14 @@ class SurfaceGeometry:
         """Unit outward normal (world) at path coordinate s; the stepped surface reports its flat normal."""
         return np.array(self.normal_xyz(s))
 
+    def tangent_xyz(self, s: float) -> tuple[float, float, float]:
+        """Unit tangent (world) along +s, as floats (the surfaces curve in the world x-z plane only)."""
+        nx, _, nz = self.normal_xyz(s)
+        return nz, 0.0, -nx
+
     def tangent(self, s: float) -> np.ndarray:
         """Unit tangent (world) along +s."""
-        nx, _, nz = self.normal_xyz(s)
-        return np.array([nz, 0.0, -nx])
+        return np.array(self.tangent_xyz(s))
 
 
 def add_workpiece(worldbody, geom: SurfaceGeometry, k_e: float, c_e: float, friction: float) -> None:
