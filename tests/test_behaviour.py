@@ -163,7 +163,7 @@ def test_feed_override_climbs_an_unknown_step_slowly_instead_of_pushing_into_it(
     lag = feed.trace["s_lag"]
     assert np.nanmin(lag) >= -1e-12 and np.nanmax(lag) > 0.005
     assert m1.tangential_max > 0.005 > m0.tangential_max
-    assert np.nanmax(fixed_feed.trace["s_lag"]) == 0.0  # feed off: the reference's place, as before
+    assert "s_lag" not in fixed_feed.trace.data  # feed off: the reference's place, no channel for it
 
 
 def test_slope_learning_follows_the_unknown_step_edge_and_stays_flat_on_the_plate():

@@ -108,6 +108,12 @@ def replay(trace: Trace, params: ReplayParams = ReplayParams()) -> Trace:
     return out
 
 
+#: The unit of each number `compare` returns ("1": a ratio or a weight; "": a count).
+COMPARE_UNITS = {"ticks": "", "contact_ticks": "", "f_ripple_before": "N", "f_ripple_after": "N",
+                 "mean_abs_df": "N", "mean_abs_ds": "1", "force_control_fraction_before": "1",
+                 "force_control_fraction_after": "1"}
+
+
 def compare(before: Trace, after: Trace) -> dict[str, float]:
     """Summary numbers for the user: force ripple in contact (N, std of f_meas about its 50-tick
     moving mean: sensor noise left after the filter plus fast closed-loop oscillation), mean |change|

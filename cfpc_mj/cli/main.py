@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import NoReturn
 
@@ -48,6 +51,33 @@ EXIT_PROTECTIVE_STOP = 6
 def _fail(msg: str, code: int = EXIT_USER_ERROR) -> NoReturn:
     err_console.print(f"[bold red]error:[/] {escape(msg)}")
     raise typer.Exit(code)
+
+
+@contextlib.contextmanager
+def notice_if_slow(message: str, after_s: float = 1.5, echo: Callable[[str], None] | None = None) -> Iterator[None]:
+    """Print `message` (dim, stderr) if the block is still running after `after_s` seconds: the first
+    import after an install compiles the numerical kernels (numba, ~10 s), which must not look like a hang."""
+    echo = echo or (lambda msg: err_console.print(escape(msg), style="dim", highlight=False))
+    timer = threading.Timer(after_s, echo, args=(message,))
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
+
+def empty_argument(argv: Sequence[str]) -> str | None:
+    """The option given an empty value (`--out ""`, `--out=`), or 'an argument' for an empty positional
+    one; None if every value is non-empty. An empty path would silently mean the current folder."""
+    for i, arg in enumerate(argv):
+        name, eq, value = arg.partition("=")
+        if arg.startswith("--") and eq and not value:
+            return name
+        if arg == "":
+            prev = argv[i - 1] if i > 0 else ""
+            return prev if prev.startswith("-") and "=" not in prev else "an argument"
+    return None
 
 
 def _out_dir(out: Path, option: str = "--out") -> Path:
@@ -260,7 +290,10 @@ def _run_locked(scn, controller: str, param: list[str] | None, controller_config
             probe(host, RTDEParams(host=host).connect_timeout)
         except BackendError as exc:
             _fail(str(exc))
-    from cfpc_mj.loop.runner import run as run_loop  # ~1.5 s of imports (filterpy, scipy, pinocchio): after the probe
+    # ~1.5 s of imports (filterpy, scipy, pinocchio), after the probe; ~10 s the first time (numba)
+    with notice_if_slow("loading the simulation (the first run after an install compiles its numerical "
+                        "kernels: ~10 s, once)"):
+        from cfpc_mj.loop.runner import run as run_loop
 
     try:
         spec = _controller_spec(controller, param, controller_config, selection, force_law)
@@ -559,6 +592,10 @@ def main() -> None:
 
     from cfpc_mj.errors import CfpcError
 
+    bad = empty_argument(sys.argv[1:])
+    if bad is not None:  # `--out ""` would write into the current folder; `run ""` names no scenario
+        err_console.print(f"[bold red]error:[/] {escape(bad)} was given an empty value; give a name or a path")
+        sys.exit(EXIT_USER_ERROR)
     try:
         app(standalone_mode=True)
     except CfpcError as exc:  # the one place an error the commands did not explain becomes an exit code

@@ -9,6 +9,7 @@ from typing import NoReturn
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from cfpc_mj.backends.base import BackendError
@@ -19,8 +20,6 @@ err_console = Console(stderr=True, soft_wrap=True)
 
 def _fail(msg: str) -> NoReturn:
     """One error line on stderr (escaped: not read as markup), exit 2."""
-    from rich.markup import escape
-
     err_console.print(f"[bold red]error:[/] {escape(msg)}")
     raise typer.Exit(2)
 
@@ -154,8 +153,9 @@ def replay(
     table = Table(title=f"replay of {trace}  ({weights})")
     table.add_column("quantity")
     table.add_column("value", justify="right")
+    table.add_column("unit")
     for k, v in summary.items():
-        table.add_row(k, f"{v:.4g}")
+        table.add_row(k, f"{v:.4g}", escape(rp.COMPARE_UNITS.get(k, "")))
     console.print(table)
     if out is not None:
         console.print(f"wrote {out / 'trace.npz'}")

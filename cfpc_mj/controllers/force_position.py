@@ -216,7 +216,7 @@ class ForcePositionController:
     Per-tick trace channels (`channels()`): s_w (6; the weight on each tool axis, 1 = position),
     s_bin (HFPC's binary selection), q_b (m/s), q_k (m), h_pos, h_force, h_cmd (m), feed (1: the
     feed-rate factor, 1 without feed_override) and s_lag (m: how far the controller's place on the
-    path is behind the reference)."""
+    path is behind the reference; both with feed_override only) and slope (1, with slope_window)."""
 
     Params = ForcePositionParams
 
@@ -226,10 +226,16 @@ class ForcePositionController:
         self.p = params
         self.contact = False
 
-    @staticmethod
-    def channels() -> dict[str, tuple[int, ...]]:
-        return {"s_w": (6,), "s_bin": (), "q_b": (), "q_k": (), "h_pos": (), "h_force": (), "h_cmd": (),
-                "feed": (), "s_lag": (), "slope": ()}
+    def channels(self) -> dict[str, tuple[int, ...]]:
+        """The channels this preset fills: feed and s_lag only with feed_override, slope only with
+        slope_window (an HFPC recording must not list channels that are NaN from start to end)."""
+        out: dict[str, tuple[int, ...]] = {"s_w": (6,), "s_bin": (), "q_b": (), "q_k": (), "h_pos": (),
+                                           "h_force": (), "h_cmd": ()}
+        if self.p.feed_override:
+            out.update(feed=(), s_lag=())
+        if self.p.feed_override and self.p.slope_window is not None:
+            out["slope"] = ()
+        return out
 
     def reset(self, ctx: ControlContext) -> None:
         """Start in free space, the command at the path's start height (set on the first tick)."""
