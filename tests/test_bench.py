@@ -129,14 +129,16 @@ def test_compare_cfpc_overshoot_gate() -> None:
 
 
 def test_failed_case_is_reported_and_the_rest_completes(tmp_path: Path, monkeypatch) -> None:
-    real = bench._run_one
+    from cfpc_mj.experiments import case as case_mod
 
-    def flaky(scn, ctrl, profile):
+    real = case_mod._run_one
+
+    def flaky(scn, ctrl, profile, **options):
         if ctrl.name == "hfpc":
             raise RuntimeError("simulated crash")
-        return real(scn, ctrl, profile)
+        return real(scn, ctrl, profile, **options)
 
-    monkeypatch.setattr(bench, "_run_one", flaky)
+    monkeypatch.setattr(case_mod, "_run_one", flaky)
     cases = matrix(["plane"], ["constant"], ["hfpc", "cfpc"], 1, duration=5.0)
     cases.append(Case("no-such-surface", "constant", "cfpc", 0, 5.0))  # impossible scenario
     summary = bench.bench(cases, tmp_path, jobs=1)
@@ -166,7 +168,9 @@ def test_unstable_case_is_failed_in_summary(monkeypatch) -> None:
     case = Case("plane", "constant", "cfpc", 0, 5.0)
     scn = bench.build_scenario(case)
     low = type(scn).model_validate({**scn.model_dump(), "safety": {"force_limit": 3.0}})
-    monkeypatch.setattr(bench, "build_scenario", lambda c: low)
+    from cfpc_mj.experiments import case as case_mod
+
+    monkeypatch.setattr(case_mod, "build_scenario", lambda c: low)  # what Case.make_scenario builds
     r = bench.run_case(case)
     assert r.status == "unstable" and "safety limit" in r.reason
     s = bench.summarize([r])

@@ -17,7 +17,6 @@ from cfpc_mj.experiments.report import (
     make_report,
     plan_cases,
     report_main,
-    run_report_case,
 )
 
 EXAMPLE = str(Path(__file__).resolve().parents[1] / "examples" / "admittance.py") + ":Admittance"
@@ -50,11 +49,11 @@ def test_candidates_add_runs_only_when_given_and_reuse_the_tracking_runs() -> No
 
 
 def test_a_report_case_gives_bench_s_metrics() -> None:
-    """The report's runner and bench's run_case share the build -> run -> metrics path: the same case
-    gives the same numbers (the report adds trace features on top)."""
+    """The report's cases and bench's run through the one run_case: the same case gives the same numbers
+    (ReportCase's hooks add trace features on top)."""
     base = Case("plane", "constant", EXAMPLE, 0, 4.5)  # 4.5 s: to the traverse (ok)
     r_bench = run_case(base)
-    r_report = run_report_case(ReportCase(*(getattr(base, f) for f in ("surface", "profile", "controller", "seed",
+    r_report = run_case(ReportCase(*(getattr(base, f) for f in ("surface", "profile", "controller", "seed",
                                                                       "duration")), name="x"))
     assert r_bench.status == r_report.status == "ok"
     assert r_bench.metrics is not None and r_report.metrics is not None

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from cfpc_mj.experiments.case import run_case
 from cfpc_mj.experiments.robustness import (
     CAUSES,
     Episode,
@@ -21,7 +22,6 @@ from cfpc_mj.experiments.robustness import (
     map_path,
     robustness_main,
     run_grid,
-    run_robust_case,
     write_maps,
 )
 from cfpc_mj.experiments.store import read_records
@@ -129,10 +129,10 @@ def test_failure_watch_stops_a_failing_run_early():
     assert failed and cause == "peak" and "peak" in causes
 
 
-def test_run_robust_case_classifies_a_failure_with_its_cause():
+def test_a_grid_point_run_classifies_a_failure_with_its_cause():
     # 50 mm/s onto a 10x stiffer surface: the impact peaks far over 1.5 x 10 N
     case = tiny(speeds=(0.05,), k_e=(2e5,)).cases()[0]
-    r = run_robust_case(case)
+    r = run_case(case)  # the one run path; RobustCase's hooks add the early stop and the classification
     assert r.failed and r.cause in CAUSES and r.cause != "error"
     assert r.stopped_at is not None and r.stopped_at < r.sim_time
     rec = r.to_record()

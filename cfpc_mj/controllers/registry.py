@@ -89,6 +89,7 @@ class ControllerSpec:
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
+_BUILTINS_DONE = False
 
 
 def register(name: str, factory: Callable[..., Any], defaults: Any = None, description: str = "") -> None:
@@ -183,24 +184,14 @@ def check_controller(ctrl: Any, name: str) -> None:
 
 # -- internals ------------------------------------------------------------------------------------
 def _register_builtins() -> None:
-    if "cfpc" in _REGISTRY:
+    global _BUILTINS_DONE
+    if _BUILTINS_DONE:
         return
-    from cfpc_mj.controllers import force_position as c
+    _BUILTINS_DONE = True
+    from cfpc_mj.controllers.presets import presets
 
-    descriptions = {
-        "cfpc": "CFPC: weighted selection (force-based weight regulator) + adaptive impedance, "
-                "position reference held at contact",
-        "hfpc": "HFPC, careful: binary selection, debounced contact detection, bumpless transfer",
-        "hfpc-naive": "HFPC, naive baseline: the force law runs from the start around the nominal surface",
-        "cfpc-robust": "CFPC for a real UR5e's world: 20 ms debounce, s latched at 0 once f >= f_lim, "
-                       "anti-windup, release and re-approach after a false trigger or a lost contact",
-    }
-    for name, params in c.PRESET_PARAMS.items():
-        register(name, c.ForcePositionController, params, descriptions[name])
-    from cfpc_mj.controllers import ur_force_mode as fm
-
-    for name, params in fm.PRESETS.items():
-        register(name, fm.URForceMode, params, fm.describe(params))
+    for name, p in presets().items():  # the one preset table: classes, parameters, descriptions
+        register(name, p.factory, p.params, p.description)
 
 
 def _params_of(factory: Callable[..., Any], defaults: Any) -> tuple[type | None, Any]:

@@ -25,19 +25,21 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
 from cfpc_mj.analysis.gate import GATED_METRICS, GateError, Tolerance, compare, default_rules_path, load_rules
+from cfpc_mj.controllers.presets import with_role
 from cfpc_mj.errors import CfpcError
+from cfpc_mj.experiments.case import SCENARIO_PARAMS, Case, CaseResult, build_controller, build_scenario, run_case
 from cfpc_mj.experiments.pool import run_pool
 from cfpc_mj.outputs import atomic_savefig, atomic_write_json, atomic_write_text, dumps_strict, set_aside
 
-__all__ = ["Case", "CaseResult", "Tolerance", "compare", "GATED_METRICS", "bench", "execute", "matrix", "sweep"]
+__all__ = ["Case", "CaseResult", "GATED_METRICS", "SCENARIO_PARAMS", "Tolerance", "bench", "build_controller",
+           "build_scenario", "compare", "execute", "matrix", "run_case", "sweep"]
 
 SUMMARY_VERSION = 1
 #: The paper's (idealised) world and the same surfaces in a real UR5e's world (servoJ latency, built-in sensor),
@@ -46,134 +48,18 @@ SUMMARY_VERSION = 1
 DEFAULT_SURFACES = ("plane", "slope", "curved", "stepped", "complex", "plane-ur5e", "slope-ur5e", "curved-ur5e",
                     "stepped-ur5e", "complex-ur5e", "casting", "blade")
 DEFAULT_PROFILES = ("constant", "variable")
-DEFAULT_CONTROLLERS = ("hfpc", "cfpc", "cfpc-robust", "ur-force-mode", "ur-force-mode-tuned")
+#: The default matrix's controllers: the presets with role `bench` (controllers/presets.py).
+DEFAULT_CONTROLLERS = with_role("bench")
 DEFAULT_SEEDS = 3
 #: Statuses whose metrics stand in a summary (a degraded run still counts as a failed seed).
 MEASURED = ("ok", "degraded")
 #: Metrics shown in summary.md / the compare table.
 SHOWN_METRICS = ("overshoot_n", "overshoot_pct", "settling_time", "rmse", "steady_state_error",
                  "tangential_rmse")
-#: Sweepable scenario fields; any other name is a parameter of the swept controller(s).
-SCENARIO_PARAMS = ("k_e", "noise", "control_rate")
 SWEEP_PARAMS = SCENARIO_PARAMS + ("<any controller parameter, e.g. lam, f_lim, beta>",)
 
 
-# -- cases -------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Case:
-    """One run. surface: built-in scenario name or YAML path; profile: 'constant' | 'variable';
-    controller: a controller spec (registry: a name, module:Name or file.py:Name); seed: sensor-noise
-    seed; duration: simulated s (None: scenario's); param/value: one swept parameter (a scenario
-    field of SCENARIO_PARAMS or a parameter of the controller) or None; params: the controller's
-    parameter overrides ((key, value) pairs, values as strings or typed); controller_config: a YAML
-    file of controller parameters."""
-
-    surface: str
-    profile: str
-    controller: str
-    seed: int
-    duration: float | None = None
-    param: str | None = None
-    value: float | None = None
-    params: tuple[tuple[str, Any], ...] = ()
-    controller_config: str | None = None
-
-    @property
-    def label(self) -> str:
-        """The controller's name in cell keys: the spec for a registered name, else the part after ':'."""
-        return self.controller.rpartition(":")[2] if ":" in self.controller else self.controller
-
-    @property
-    def cell(self) -> str:
-        """Cell key: surface/profile/controller[/param=value] (seeds are aggregated in a cell)."""
-        surf = Path(self.surface).stem if self.surface.endswith((".yaml", ".yml")) else self.surface
-        key = f"{surf}/{self.profile}/{self.label}"
-        return key if self.param is None else f"{key}/{self.param}={self.value:g}"
-
-    @property
-    def key(self) -> str:
-        return f"{self.cell}#seed{self.seed}"
-
-
-@dataclass
-class CaseResult:
-    """What one case produced. status: 'ok' | 'no-contact' | 'degraded' (metrics.py's verdicts on a
-    completed run) | 'unstable' | 'failed'; metrics: Metrics as a dict
-    (None if the case raised); wall_time: s of the run itself."""
-
-    case: Case
-    status: str
-    reason: str = ""
-    metrics: dict[str, Any] | None = None
-    wall_time: float = 0.0
-    worker: int = field(default_factory=os.getpid)
-
-    def to_record(self) -> dict[str, Any]:
-        rec = asdict(self)
-        rec["cell"] = self.case.cell
-        rec["key"] = self.case.key
-        return rec
-
-
-def build_scenario(case: Case):
-    """The scenario of a case: the built-in (or file) scenario with seed, duration and any swept
-    scenario field applied. Raises ScenarioError / ValueError for impossible cases."""
-    from cfpc_mj.scene.scenario import load_scenario
-
-    scn = load_scenario(case.surface)
-    d = scn.model_dump()
-    d["seed"] = int(case.seed)
-    if case.duration is not None:
-        d["timing"] = {**d["timing"], "duration": float(case.duration)}
-    if case.param == "k_e":
-        d["surface"] = {**d["surface"], "k_e": float(case.value)}
-    elif case.param == "noise":  # force std (N); torque std scaled in proportion
-        noise_force, noise_torque = scn.sensor.noise_std()  # effective (profile resolved)
-        ratio = float(case.value) / noise_force if noise_force > 0 else 0.0
-        d["sensor"] = {**d["sensor"], "noise_force": float(case.value),
-                       "noise_torque": noise_torque * ratio if ratio else 0.0}
-    elif case.param == "control_rate":
-        d["timing"] = {**d["timing"], "control_rate": float(case.value)}
-    return type(scn).model_validate(d)
-
-
-def build_controller(case: Case, scn=None):
-    """The controller of a case (a registry.ControllerSpec): its config file, its params, then a swept
-    controller parameter. Raises ControllerError for a bad spec or parameter."""
-    from cfpc_mj.controllers.registry import resolve
-
-    del scn  # scenario-dependent parts reach the controller through its ControlContext
-    spec = resolve(case.controller, dict(case.params), case.controller_config)
-    if case.param is not None and case.param not in SCENARIO_PARAMS:
-        spec = spec.with_overrides({case.param: case.value})
-    return spec
-
-
-def _run_one(scn, ctrl, profile: str):
-    """The run itself (a seam for tests)."""
-    from cfpc_mj.loop.runner import run
-
-    return run(scn, ctrl, profile)
-
-
-def run_case(case: Case) -> CaseResult:
-    """Run one case from scratch; never raises but for Ctrl-C (a crash becomes status 'failed' with
-    its reason; an interrupted run is not a result: it is not recorded, so --resume runs it again)."""
-    t0 = time.perf_counter()
-    try:
-        from cfpc_mj.analysis.metrics import compute_metrics
-
-        scn = build_scenario(case)
-        ctrl = build_controller(case, scn)
-        res = _run_one(scn, ctrl, case.profile)
-        if res.status == "failed" and res.reason.startswith("interrupted"):
-            raise KeyboardInterrupt  # Ctrl-C stopped the run: not a result (--resume runs it again)
-        m = compute_metrics(res.trace, res.status)
-        return CaseResult(case, m.status, res.reason or m.status_reason, asdict(m), time.perf_counter() - t0)
-    except Exception as exc:  # noqa: BLE001 - any crash is a failed case, the matrix goes on
-        return CaseResult(case, "failed", f"{type(exc).__name__}: {exc}", None, time.perf_counter() - t0)
-
-
+# -- cases (cfpc_mj.experiments.case) -------------------------------------------------------------
 def matrix(surfaces: Sequence[str] = DEFAULT_SURFACES, profiles: Sequence[str] = DEFAULT_PROFILES,
            controllers: Sequence[str] = DEFAULT_CONTROLLERS, seeds: int | Sequence[int] = DEFAULT_SEEDS,
            duration: float | None = None, param: str | None = None,
@@ -227,13 +113,11 @@ def check_cases(cases: Sequence[Case]) -> None:
 # -- execution ---------------------------------------------------------------------------------------
 def execute(cases: Sequence[Case], jobs: int = 2, results_path: Path | None = None,
             ray: str | None = None,
-            on_result: Callable[[CaseResult], None] | None = None,
-            run: Callable[[Any], CaseResult] | None = None) -> list[CaseResult]:
-    """Run cases; append each finished one to results_path (JSON lines) at once. jobs <= 1 runs in this
-    process (no pool); ray: a Ray address ('auto', 'ray://host:10001', 'local') to run there instead.
-    run: the function that runs one case (module-level, picklable; default run_case), e.g. the
-    robustness maps' run_robust_case for their Case subclass."""
-    run = run or run_case
+            on_result: Callable[[CaseResult], None] | None = None) -> list[CaseResult]:
+    """Run cases, each through case.run_case (the one run path; a Case subclass adds its command's
+    extras by its hooks); append each finished one to results_path (JSON lines) at once. jobs <= 1
+    runs in this process (no pool); ray: a Ray address ('auto', 'ray://host:10001', 'local') to run
+    there instead. A worker that died gives the case's own failed result (`Case.failed`)."""
     if results_path is not None:
         results_path.parent.mkdir(parents=True, exist_ok=True)
     done: list[CaseResult] = []
@@ -248,10 +132,10 @@ def execute(cases: Sequence[Case], jobs: int = 2, results_path: Path | None = No
             on_result(r)
 
     if ray:
-        _execute_ray(cases, ray, record, run)
+        _execute_ray(cases, ray, record)
     else:
-        run_pool(run, cases, jobs, record, preload=("cfpc_mj.analysis.metrics", "cfpc_mj.loop.runner"),
-                 on_crash=lambda c, exc: CaseResult(c, "failed", f"{type(exc).__name__}: {exc}"))
+        run_pool(run_case, cases, jobs, record, preload=("cfpc_mj.analysis.metrics", "cfpc_mj.loop.runner"),
+                 on_crash=lambda c, exc: c.failed(f"{type(exc).__name__}: {exc}", 0.0))
     order = {c.key: i for i, c in enumerate(cases)}
     return sorted(done, key=lambda r: order.get(r.case.key, 0))
 
@@ -270,15 +154,14 @@ def require_ray(address: str | None) -> None:
                                  "(ray is not importable in this environment)") from None
 
 
-def _execute_ray(cases: Sequence[Case], address: str, record: Callable[[CaseResult], None],
-                 run: Callable[[Any], CaseResult] | None = None) -> None:
+def _execute_ray(cases: Sequence[Case], address: str, record: Callable[[CaseResult], None]) -> None:
     """The cases as Ray tasks (ray_exec.execute_ray: the package and the user's files shipped in the
     runtime environment, a task lost with its node retried elsewhere)."""
     require_ray(address)
     from cfpc_mj.experiments.ray_exec import execute_ray
 
-    execute_ray(cases, address, record, run or run_case,
-                on_crash=lambda c, exc: CaseResult(c, "failed", f"ray task failed: {type(exc).__name__}: {exc}"))
+    execute_ray(cases, address, record, run_case,
+                on_crash=lambda c, exc: c.failed(f"ray task failed: {type(exc).__name__}: {exc}", 0.0))
 
 
 # -- summary -----------------------------------------------------------------------------------------

@@ -19,8 +19,9 @@ Sections of `report.md` (everything is computed by this module from fresh simula
 
 Every run is a `ReportCase`, a bench.Case (scenario, profile, controller spec, seed, duration,
 controller parameters) with the report's extras (dotted-path scenario overrides, save the trace, run
-the grinding model), run by bench.execute on the shared spawn pool with `run_report_case`: bench's
-build -> run -> metrics path, plus the report's trace features computed in the worker. Units: N, m,
+the grinding model), run by bench.execute on the shared spawn pool through case.run_case, the one
+build -> run -> metrics path of every command; ReportCase's hooks add the trace features, the grinding
+model and the saved trace, computed in the worker. Units: N, m,
 s, Hz; overshoot in % of the desired force at contact, on the TRUE contact force smoothed over 20 ms
 (metrics.py).
 """
@@ -39,25 +40,27 @@ from typing import Any
 
 import numpy as np
 
-from cfpc_mj.experiments.bench import DEFAULT_CONTROLLERS, Case, CaseResult, build_controller, build_scenario, execute
+from cfpc_mj.controllers.presets import label as preset_label
+from cfpc_mj.controllers.presets import the_one
+from cfpc_mj.experiments.bench import DEFAULT_CONTROLLERS, execute
+from cfpc_mj.experiments.case import Case, CaseResult, build_controller, build_scenario
 from cfpc_mj.outputs import atomic_savefig, atomic_write_bytes, atomic_write_json, atomic_write_text, set_aside
 
 SURFACES = ("plane", "slope", "curved", "stepped", "complex")
 #: The presets the paper's evaluation is about (sections 1-8 and the claims table): the careful HFPC
-#: baseline, the proposed CFPC and the naive HFPC baseline. The only controller names in this module
-#: besides the claims table; a candidate's section compares with bench.DEFAULT_CONTROLLERS instead.
-CAREFUL, PROPOSED, NAIVE = "hfpc", "cfpc", "hfpc-naive"
+#: baseline, the proposed CFPC and the naive HFPC baseline, picked from the preset table by their roles
+#: (controllers/presets.py; no controller is named here); a candidate's section compares with
+#: bench.DEFAULT_CONTROLLERS instead.
+CAREFUL, PROPOSED, NAIVE = the_one("paper-careful"), the_one("paper-proposed"), the_one("paper-naive")
 PAPER_PRESETS = (CAREFUL, PROPOSED, NAIVE)
 PAPER_RA = {"before": 0.49, CAREFUL: 0.059, PROPOSED: 0.031}  #: um, the paper's grinding result
 NO_OVERSHOOT_PCT = 2.0  #: the "no overshoot" criterion on the true force (%)
 OSC_THRESHOLD = 0.2  #: stability map: peak-to-peak of the true force over the last 1 s > this x f_d
-CONTROLLER_LABELS = {CAREFUL: "HFPC (careful: bumpless, debounced)", PROPOSED: "CFPC",
-                     NAIVE: "HFPC-naive (baseline: force law from t = 0)"}
 
 
 def _label(controller: str) -> str:
-    """A controller's label in the tables: the preset's description, else its spec as given."""
-    return CONTROLLER_LABELS.get(controller, controller)
+    """A controller's label in the tables: the preset table's label, else its name as given."""
+    return preset_label(controller)
 
 
 # -- cases -------------------------------------------------------------------------------------------
@@ -87,6 +90,30 @@ class ReportCase(Case):
     @property
     def key(self) -> str:
         return self.name
+
+    # -- case.run_case's hooks: the dotted scenario overrides, then features, grinding and the saved trace --
+    def make_scenario(self):
+        return build_report_scenario(self)
+
+    def result(self, res, metrics, spec, scn, options: dict[str, Any]) -> ReportResult:
+        params = spec.params()
+        out = ReportResult(self, metrics.status, res.reason or metrics.status_reason, asdict(metrics),
+                           feat=_features(res.trace), ctrl_params=asdict(params) if is_dataclass(params) else {})
+        if self.grind:
+            from cfpc_mj.analysis.grinding import grind
+
+            g = grind(res.trace, seed=self.seed)
+            step = 10  # the form-level depth is smooth over 2.5 mm: 100 um samples are plenty
+            mid = 0.5 * (g.eval_range[0] + g.eval_range[1])
+            ex = np.abs(g.s - mid) <= 1.0e-3  # 2 mm excerpt of the profile, full resolution
+            out.grinding = {**g.summary(), "s": g.s[::step], "depth": g.depth[::step],
+                            "s_ex": g.s[ex], "z0_ex": g.z_initial[ex], "z_ex": g.z_final[ex]}
+        if self.save and self.runs_dir:
+            res.trace.save(Path(self.runs_dir) / self.name)
+        return out
+
+    def failed(self, reason: str, wall_time: float, scn=None) -> ReportResult:
+        return ReportResult(self, "failed", reason, None, wall_time)
 
     @property
     def run_id(self) -> tuple:
@@ -168,47 +195,11 @@ def _features(trace) -> dict[str, float]:
             "t_touch": t_touch, "false_contact": float(false_contact)}
 
 
-def run_report_case(case: ReportCase) -> ReportResult:
-    """Run one report case from scratch (bench's build -> run -> metrics, in a pool worker or here), then
-    the report's extras from the trace: features, the grinding model, the saved trace. Never raises but
-    for Ctrl-C (a crash becomes status 'failed' with its reason)."""
-    t0 = time.perf_counter()
-    try:
-        from cfpc_mj.analysis.grinding import grind
-        from cfpc_mj.analysis.metrics import compute_metrics
-        from cfpc_mj.loop.runner import run
-
-        scn = build_report_scenario(case)
-        spec = build_controller(case, scn)
-        res = run(scn, spec, case.profile)
-        if res.status == "failed" and res.reason.startswith("interrupted"):
-            raise KeyboardInterrupt
-        m = compute_metrics(res.trace, res.status)
-        params = spec.params()
-        out = ReportResult(case, m.status, res.reason or m.status_reason, asdict(m), feat=_features(res.trace),
-                           ctrl_params=asdict(params) if is_dataclass(params) else {})
-        if case.grind:
-            g = grind(res.trace, seed=case.seed)
-            step = 10  # the form-level depth is smooth over 2.5 mm: 100 um samples are plenty
-            mid = 0.5 * (g.eval_range[0] + g.eval_range[1])
-            ex = np.abs(g.s - mid) <= 1.0e-3  # 2 mm excerpt of the profile, full resolution
-            out.grinding = {**g.summary(), "s": g.s[::step], "depth": g.depth[::step],
-                            "s_ex": g.s[ex], "z0_ex": g.z_initial[ex], "z_ex": g.z_final[ex]}
-        if case.save and case.runs_dir:
-            res.trace.save(Path(case.runs_dir) / case.name)
-        out.wall_time = time.perf_counter() - t0
-        return out
-    except KeyboardInterrupt:
-        raise
-    except Exception as exc:  # noqa: BLE001 - any crash is a failed run, the report goes on
-        return ReportResult(case, "failed", f"{type(exc).__name__}: {exc}", None, time.perf_counter() - t0)
-
-
 def run_cases(cases: Sequence[ReportCase], jobs: int = 2,
               progress: Callable[[int, int, CaseResult], None] | None = None,
               done: dict[str, CaseResult] | None = None, cache: Path | None = None) -> dict[str, CaseResult]:
     """Run every case through bench.execute (the shared spawn pool of `jobs` workers; in-process when
-    jobs <= 1) with run_report_case; results by case name, filled into `done` as they finish (so that a
+    jobs <= 1) with case.run_case; results by case name, filled into `done` as they finish (so that a
     caller keeps them when Ctrl-C interrupts) and appended to `cache` (a stream of pickles, see
     `read_cache`) when given. Cases already in `done` are not run again. A worker that died gives a
     plain CaseResult with status 'failed' (no features)."""
@@ -225,7 +216,7 @@ def run_cases(cases: Sequence[ReportCase], jobs: int = 2,
         if progress:
             progress(len(done), total, r)
 
-    execute(todo, jobs=jobs, on_result=record, run=run_report_case)
+    execute(todo, jobs=jobs, on_result=record)
     return done
 
 
@@ -792,11 +783,11 @@ def _claims(res: dict[str, CaseResult], plan: Plan, grind: dict[str, float], sta
         return all(res.get(f"track/{s}/{prof}/{c}") is not None and res[f"track/{s}/{prof}/{c}"].status == "ok"
                    for s in plan.surfaces)
 
-    w_c, w_h, w_n = worst("cfpc", "constant"), worst("hfpc", "constant"), worst("hfpc-naive", "constant")
+    w_c, w_h, w_n = worst(PROPOSED, "constant"), worst(CAREFUL, "constant"), worst(NAIVE, "constant")
     rows.append(["CFPC reaches the desired force without overshoot (constant 10 N, all surfaces)",
                  f"worst true-force overshoot {_f(w_c)}% (criterion < {NO_OVERSHOOT_PCT:g}%)",
-                 "holds" if w_c < NO_OVERSHOOT_PCT and ok_all("cfpc", "constant") else "does not hold"])
-    naive_peak = worst("hfpc-naive", "constant", "peak_force_n")
+                 "holds" if w_c < NO_OVERSHOOT_PCT and ok_all(PROPOSED, "constant") else "does not hold"])
+    naive_peak = worst(NAIVE, "constant", "peak_force_n")
     rows.append(["HFPC overshoots at the switch from position to force control",
                  f"careful HFPC worst {_f(w_h)}%; naive HFPC worst {_f(w_n)}% (peak {_f(naive_peak, 1)} N)",
                  ("holds for the naive baseline only" if w_h < NO_OVERSHOOT_PCT <= w_n else
@@ -807,8 +798,8 @@ def _claims(res: dict[str, CaseResult], plan: Plan, grind: dict[str, float], sta
                  "no difference: both below 2%, within 0.5% of each other (0.05 N at 10 N)" if both_small
                  else "does not hold (at default tuning)"])
     jumps = {c: [_feat(res[k], "s_jump") for s in plan.surfaces
-                 if (k := f"track/{s}/constant/{c}") in res] for c in ("cfpc", "hfpc")}
-    jc, jh = _mean(jumps["cfpc"]), _mean(jumps["hfpc"])
+                 if (k := f"track/{s}/constant/{c}") in res] for c in (PROPOSED, CAREFUL)}
+    jc, jh = _mean(jumps[PROPOSED]), _mean(jumps[CAREFUL])
     rows.append(["CFPC's weights change smoothly (HFPC switches 0/1)",
                  f"largest per-tick change of s: CFPC {_f(jc)}, HFPC {_f(jh)}",
                  "holds" if math.isfinite(jc) and jc < 0.5 <= jh else "does not hold"])

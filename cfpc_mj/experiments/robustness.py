@@ -42,8 +42,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cfpc_mj.controllers.presets import with_role
 from cfpc_mj.errors import CfpcError
-from cfpc_mj.experiments.bench import Case, CaseResult, execute
+from cfpc_mj.experiments.bench import execute
+from cfpc_mj.experiments.case import Case, CaseResult
 from cfpc_mj.experiments.store import read_records
 from cfpc_mj.outputs import atomic_savefig, atomic_write_json, atomic_write_text, dumps_strict, set_aside
 
@@ -58,7 +60,7 @@ SENSOR_IDEALISED = "idealised"
 SENSOR_SCENARIO = "scenario"
 ROBOT_SCENARIO = "scenario"
 
-DEFAULT_CONTROLLERS = ("cfpc", "hfpc")
+DEFAULT_CONTROLLERS = with_role("robustness")  # controllers/presets.py
 #: The four primitive surfaces in the paper's world: the grid's sensor and robot dimensions make the
 #: realistic world from them (the `-ur5e` scenarios are these with the UR5e robot and built-in sensor).
 DEFAULT_SURFACES = ("plane", "slope", "curved", "stepped")
@@ -118,6 +120,27 @@ class RobustCase(Case):
     def coord(self, dim: str) -> Any:
         """The case's value along grid dimension `dim` (a DIMENSIONS name)."""
         return getattr(self, DIMENSIONS[dim])
+
+    # -- case.run_case's hooks: the grid point's world, an early stop, the failure classification --------
+    def make_scenario(self):
+        return build_robust_scenario(self)
+
+    def run_options(self, scn) -> dict[str, Any]:
+        watch = FailureWatch(f_desired_max(scn, self.profile))
+        return {"stop_when": watch if self.episode.early_stop else None, "stop_every": self.episode.stop_every}
+
+    def result(self, res, metrics, spec, scn, options: dict[str, Any]) -> RobustResult:
+        watch = options["stop_when"]
+        m = asdict(metrics)
+        failed, cause, causes = classify(res.status, m, f_desired_max(scn, self.profile),
+                                         watch.cause if watch is not None else "")
+        stopped = float(res.trace["t"][-1]) if res.status == "stopped" and res.trace.n else None
+        return RobustResult(self, metrics.status, res.reason or metrics.status_reason, m, failed=failed,
+                            cause=cause, causes=causes, stopped_at=stopped, sim_time=scn.timing.duration)
+
+    def failed(self, reason: str, wall_time: float, scn=None) -> RobustResult:
+        return RobustResult(self, "failed", reason, None, wall_time, failed=True, cause="error", causes=["error"],
+                            sim_time=scn.timing.duration if scn is not None else 0.0)
 
 
 @dataclass
@@ -218,7 +241,7 @@ def build_robust_scenario(case: RobustCase):
     control rate lowered to the robot's control-box rate when it is slower, e.g. ur5-cb3's 125 Hz),
     k_e, approach speed, and the shortened episode (path s range, start height, dwell, duration).
     Raises GridError / ScenarioError / ValueError for impossible cases."""
-    from cfpc_mj.experiments.bench import build_scenario
+    from cfpc_mj.experiments.case import build_scenario
     from cfpc_mj.scene.scenario import ROBOT_PROFILES
 
     scn = build_scenario(Case(case.surface, case.profile, case.controller, case.seed))
@@ -358,42 +381,11 @@ def _f(x: Any) -> float:
         return math.nan
 
 
-def run_robust_case(case: RobustCase) -> RobustResult:
-    """Run one grid point from scratch (in a pool worker or here); never raises but for Ctrl-C (an
-    interrupted run is not a result: it is not recorded, so --resume runs it again)."""
-    from cfpc_mj.analysis.metrics import compute_metrics
-    from cfpc_mj.experiments.bench import build_controller
-    from cfpc_mj.loop.runner import run
-
-    t0 = time.perf_counter()
-    sim_time = 0.0
-    try:
-        scn = build_robust_scenario(case)
-        sim_time = scn.timing.duration
-        ctrl = build_controller(case, scn)
-        f_max = f_desired_max(scn, case.profile)
-        watch = FailureWatch(f_max)
-        ep = case.episode
-        res = run(scn, ctrl, case.profile, stop_when=watch if ep.early_stop else None, stop_every=ep.stop_every)
-        if res.status == "failed" and res.reason.startswith("interrupted"):
-            raise KeyboardInterrupt
-        m = compute_metrics(res.trace, res.status)
-        failed, cause, causes = classify(res.status, asdict(m), f_max, watch.cause)
-        stopped = float(res.trace["t"][-1]) if res.status == "stopped" and res.trace.n else None
-        return RobustResult(case, m.status, res.reason or m.status_reason, asdict(m), time.perf_counter() - t0,
-                            failed=failed, cause=cause, causes=causes, stopped_at=stopped, sim_time=sim_time)
-    except KeyboardInterrupt:
-        raise
-    except Exception as exc:  # noqa: BLE001 - any crash is a failed case, the grid goes on
-        return RobustResult(case, "failed", f"{type(exc).__name__}: {exc}", None, time.perf_counter() - t0,
-                            failed=True, cause="error", causes=["error"], sim_time=sim_time)
-
-
 # -- checking, running, resuming --------------------------------------------------------------------
 def check_grid(grid: Grid, axes: Sequence[tuple[str, str]] = ()) -> None:
     """Fail early (GridError, ScenarioError, ControllerError, ValueError) on an empty dimension, an
     unknown scenario, controller, sensor or robot profile, bad axes, or an impossible grid point."""
-    from cfpc_mj.experiments.bench import build_controller
+    from cfpc_mj.experiments.case import build_controller
     from cfpc_mj.scene.scenario import load_scenario
 
     empty = [name for name, vals in {"controllers": grid.controllers, "seeds": grid.seed_list,
@@ -470,7 +462,7 @@ def run_grid(grid: Grid, out: Path, jobs: int = 2, ray: str | None = None, resum
     t0 = time.perf_counter()
     interrupted = False
     try:
-        execute(todo, jobs=jobs, results_path=results, ray=ray, on_result=on_result, run=run_robust_case)
+        execute(todo, jobs=jobs, results_path=results, ray=ray, on_result=on_result)
     except KeyboardInterrupt:
         interrupted = True
         raise
@@ -645,7 +637,7 @@ def write_maps(records: Sequence[dict[str, Any]], grid: Grid, out: Path,
 
 
 __all__ = ["CAUSES", "DIMENSIONS", "Episode", "FailureWatch", "Grid", "GridError", "RobustCase", "RobustResult",
-           "build_robust_scenario", "check_grid", "classify", "run_grid", "run_robust_case", "write_maps"]
+           "build_robust_scenario", "check_grid", "classify", "run_grid", "write_maps"]
 
 
 # -- CLI entry point (wired into the typer app by cli.py) --------------------------------------------
