@@ -11,6 +11,18 @@ committed JSON file:
   benchmarks/tune_ur_force_mode.py: the best settings of the search behind ur-force-mode-tuned.
 - `force-mode-predictions` (docs/ur-force-mode.md): benchmarks/force_mode_predictions.json, written by
   benchmarks/predict_force_mode.py: the cells' predictions for the experiment's other cases.
+- `results-table` (README.md): benchmarks/baseline.json (`cfpc-bench bench`, copied as docs/bench.md
+  says): profile constant, one row per scenario, one column per controller (the matrix's order,
+  bench.DEFAULT_SURFACES / DEFAULT_CONTROLLERS), each cell mean overshoot · largest peak · seeds ok.
+- `results-full` (docs/results.md): benchmarks/baseline.json: every cell of profile constant, every column.
+- `speed-table`, `speed-targets` (docs/speed.md): benchmarks/speed.json (benchmarks/bench_speed.py).
+- `gym-speed` (docs/gym.md): benchmarks/gym_speed.json (benchmarks/bench_gym.py).
+- `ray-speed` (docs/ray.md): benchmarks/ray_speed.json (benchmarks/bench_ray.py).
+- `robustness-headline` (docs/robustness.md): benchmarks/robustness/envelope.json (`cfpc-bench robustness`).
+- `false-triggers` (docs/robustness.md): benchmarks/false_triggers.json (benchmarks/bench_false_triggers.py),
+  at today's detector setting.
+- `noise-lag-must-hold` (docs/robustness.md): benchmarks/noise-lag/must-hold.json
+  (benchmarks/bench_noise_lag_grid.py).
 """
 
 from __future__ import annotations
@@ -19,8 +31,10 @@ import argparse
 import json
 import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+
+from cfpc_mj.experiments.bench import DEFAULT_CONTROLLERS, DEFAULT_SURFACES
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -69,11 +83,244 @@ def force_mode_predictions(data: dict) -> str:
     return "\n".join(lines)
 
 
+def _in_order(names: Iterable[str], order: Sequence[str]) -> list[str]:
+    """The names found in the data: those of `order` (the matrix's) first in its order, then any other as found."""
+    found = list(dict.fromkeys(names))
+    return [n for n in order if n in found] + [n for n in found if n not in order]
+
+
+def _vals(cell: dict, metric: str) -> list[float]:
+    return [v for v in cell["metrics"].get(metric, {}).get("values", []) if v is not None]
+
+
+def _mean(cell: dict, metric: str) -> float | None:
+    return cell["metrics"].get(metric, {}).get("mean")
+
+
+def _max(cell: dict, metric: str) -> float | None:
+    v = _vals(cell, metric)
+    return max(v) if v else None
+
+
+def _sum(cell: dict, metric: str) -> float | None:
+    v = _vals(cell, metric)
+    return sum(v) if v else None
+
+
+def _cells(data: dict, profile: str = "constant") -> tuple[list[str], list[str], dict[tuple[str, str], dict]]:
+    """A baseline's cells of one profile (no swept parameter): scenarios and controllers in the matrix's order."""
+    by = {(c["surface"], c["controller"]): c for c in data["cells"].values()
+          if c["profile"] == profile and c.get("param") is None}
+    return (_in_order((s for s, _ in by), DEFAULT_SURFACES), _in_order((c for _, c in by), DEFAULT_CONTROLLERS), by)
+
+
+def _not_ok(cell: dict) -> str:
+    """'' when every seed is ok, else '**k/n ok**' and how many seeds were not measured at all (unstable, ...)."""
+    if cell["n_ok"] == cell["n"]:
+        return ""
+    other: dict[str, int] = {}
+    for f in cell["failed"]:
+        if f["status"] != "degraded":
+            other[f["status"]] = other.get(f["status"], 0) + 1
+    extra = ", ".join(f"{k} {s}" for s, k in other.items())
+    return f"**{cell['n_ok']}/{cell['n']} ok**" + (f" ({extra})" if extra else "")
+
+
+def results_table(data: dict) -> str:
+    surfaces, ctrls, by = _cells(data)
+    lines = ["| scenario | " + " | ".join(ctrls) + " |", "|---|" + "---|" * len(ctrls)]
+    for s in surfaces:
+        row = []
+        for c in ctrls:
+            cell = by.get((s, c))
+            if cell is None:
+                row.append("–")
+                continue
+            os_, peak = _mean(cell, "overshoot_pct"), _max(cell, "peak_force_n")
+            parts = [] if os_ is None and peak is None else [f"{_n(os_, '.1f')} % · {_n(peak, '.1f')} N"]
+            parts += [_not_ok(cell)] if _not_ok(cell) else []
+            row.append(" · ".join(parts))
+        lines.append(f"| {s} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def results_full(data: dict) -> str:
+    surfaces, ctrls, by = _cells(data)
+    lines = ["| scenario | controller | ok / seeds | overshoot true (%) | peak (N) | settling (s) |"
+             " RMSE after settling (N) | contact losses | largest tangential error (mm) |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    for s in surfaces:
+        for c in ctrls:
+            cell = by.get((s, c))
+            if cell is None:
+                continue
+            ok = f"{cell['n_ok']}/{cell['n']}"
+            tan = _max(cell, "tangential_max")
+            tan_mm = None if tan is None else tan * 1e3
+            lines.append(f"| {s} | {c} | {ok if cell['n_ok'] == cell['n'] else '**' + ok + '**'} | "
+                         f"{_n(_mean(cell, 'overshoot_pct'), '.1f')} | {_n(_max(cell, 'peak_force_n'), '.1f')} | "
+                         f"{_n(_mean(cell, 'settling_time'), '.2f')} | {_n(_mean(cell, 'rmse'), '.2f')} | "
+                         f"{_n(_sum(cell, 'contact_losses'), '.0f')} | {_n(tan_mm, '.1f')} |")
+    return "\n".join(lines)
+
+
+#: speed.json's stages (us_per_tick), with what the table says of the first two.
+_STAGE_LABELS = {"physics_mj_step": "physics_mj_step (n_sub steps + sensor model)",
+                 "physics_friction": "physics_friction (the simulator's friction model, once a tick)"}
+
+
+def speed_table(data: dict) -> str:
+    rs = data["results"]
+
+    def row(label: str, f: Callable[[dict], str]) -> str:
+        return f"| {label} | " + " | ".join(f(r) for r in rs) + " |"
+
+    lines = ["| µs per control tick | " + " | ".join(f"{r['control_rate']:g} Hz" for r in rs) + " |",
+             "|---|" + "---|" * len(rs)]
+    for stage in dict.fromkeys(k for r in rs for k in r["us_per_tick"]):
+        lines.append(row(_STAGE_LABELS.get(stage, stage), lambda r, s=stage: _n(r["us_per_tick"].get(s), ".0f")))
+    lines += [
+        row("physics total / control side total", lambda r: f"{r['physics_us']:.0f} / {r['control_us']:.0f}"),
+        row("**control side / physics**", lambda r: f"**{r['control_over_physics']:.2f}**"),
+        row("**real-time factor of the full loop**", lambda r: f"**{r['rtf']:.0f}x**"),
+        row("bare `mj_step`, free space (µs/step; real-time factor)",
+            lambda r: f"{r['bare_mj_step_us']:.1f}; {r['bare_rtf']:.0f}x"),
+        row("full loop / bare `mj_step`", lambda r: f"{r['full_over_bare']:.1f}"),
+        row("bare `mj_step` in contact (µs/step)", lambda r: f"{r['contact_mj_step_us']:.1f}"),
+        row("physics-only ceiling (real-time factor with a free control side)",
+            lambda r: f"{r['physics_ceiling_rtf']:.0f}x"),
+        row("what 50x leaves per tick beyond `mj_step` (µs)", lambda r: f"{r['budget_50x_us']:.0f}"),
+        row("controller API: Observation + Command + the loop's checks + channel writes (µs)",
+            lambda r: f"{r['api_us']['total']:.2f}"),
+        row("**controller API's share of the tick** (issue 10: at most 5%)",
+            lambda r: f"**{r['api_fraction']:.1%}**"),
+    ]
+    return "\n".join(lines)
+
+
+def speed_targets(data: dict) -> str:
+    t, rs = data["targets"], data["results"]
+
+    def verdict(ok: bool) -> str:
+        return "met" if ok else "**not met**"
+
+    cop = "; ".join(f"{r['control_over_physics']:.2f} at {r['control_rate']:g} Hz "
+                    f"({verdict(r['control_over_physics'] <= t['control_over_physics_max'])})" for r in rs)
+    fast = [r for r in rs if r["control_rate"] == 500]
+    rtf = "; ".join(f"{r['rtf']:.0f}x ({verdict(r['rtf'] >= t['rtf_500hz_min'])})" for r in fast) or "n/a"
+    return (f"The targets in this run (`targets` in `benchmarks/speed.json`): control side at most "
+            f"{t['control_over_physics_max']:g}x the physics: {cop}. At least {t['rtf_500hz_min']:g}x real time "
+            f"at 500 Hz: {rtf}.")
+
+
+def gym_speed(data: dict) -> str:
+    reps = data["reps"]
+    ratios, ticks = [r["ratio"] for r in reps], [r["run_tick"] for r in reps]
+    return (f"Measured here ({data['scenario']}, {data['control_rate']:g} Hz, {data['duration']:g} s, "
+            f"{len(reps)} repetitions, median, on a shared and loaded 2-core machine; gymnasium "
+            f"{data['gymnasium']}): **env.step / run tick = {data['ratio_median']:.2f}x** (target ≤ "
+            f"{data['target']:g}x); through `gymnasium.make` (its OrderEnforcing and PassiveEnvChecker wrappers) "
+            f"{data['ratio_made_median']:.2f}x. Per repetition the ratio ranged {min(ratios):.2f}–{max(ratios):.2f}x "
+            f"(a run tick {min(ticks):.0f}–{max(ticks):.0f} µs).")
+
+
+def ray_speed(data: dict) -> str:
+    runs = data["runs"]
+
+    def rng(key: str, fmt: str) -> Callable[[str], str]:
+        return lambda w: "–".join(format(f(r[key] for r in runs[w]), fmt) for f in (min, max))
+
+    loads = [r[k] for w in runs for r in runs[w] for k in ("load_before", "load_after")]
+    rows = [("steady-state cost per case (s, median: a slot's time between two cases not spent running one)",
+             lambda w: f"**{data['steady_overhead_per_case_s'][w]:.3f}**"),
+            (f"wall time of the {data['cases']} cases (s, range)", rng("wall_s", ".0f")),
+            ("cases per second (median)", lambda w: f"{data['cases_per_s'][w]:.2f}"),
+            ("a case's own run time in the workers (s, range of the runs' means)", rng("mean_case_wall_s", ".1f")),
+            ("start (driver, upload, workers, imports) to the first result (s, range)", rng("first_result_s", ".0f"))]
+    lines = [f"| {len(runs['pool'])} runs each | pool (`--jobs {data['pool_jobs']}`) | Ray ({data['ray_nodes']}) |",
+             "|---|---|---|"] + [f"| {label} | {f('pool')} | {f('ray')} |" for label, f in rows]
+    more = (data["steady_overhead_per_case_s"]["ray"] - data["steady_overhead_per_case_s"]["pool"]) * 1e3
+    lines += ["", f"Ray's steady-state cost: {more:+.0f} ms per case, **{data['ray_steady_overhead_pct_of_case']:g} % "
+              f"of a default case** ({data['mean_case_wall_s']:.1f} s at that load; the issue's limit is 10 %); load "
+              f"average {min(loads):.0f}–{max(loads):.0f}; metrics identical in all "
+              f"{sum(len(v) for v in runs.values())} runs: {'yes' if data['metrics_identical'] else '**no**'}."]
+    return "\n".join(lines)
+
+
+#: The envelope rows the headline shows: (dimension, value as envelope.json writes it, label).
+_HEADLINE_ROWS = (("sensor", "nrs-6050-d80", "nrs-6050-d80 (the paper's sensor)"),
+                  ("sensor", "robotiq-ft300", "robotiq-ft300"), ("sensor", "ur-e-builtin", "ur-e-builtin"),
+                  ("robot", "ur5e", "robot ur5e (servoJ latency)"), ("k_e", "80000 N/m", "k_e 8e4 N/m"),
+                  ("speed", "20 mm/s", "20 mm/s approach"), ("scenario", "stepped", "stepped surface"))
+
+
+def robustness_headline(data: dict) -> str:
+    env = data["envelope"]
+    ctrls = [c for c in data["grid"]["controllers"] if c in env]  # the grid's order
+
+    def rate(x: dict) -> str:
+        return f"{x['rate']:.1%}".replace("%", " %")
+
+    lines = ["| | " + " | ".join(ctrls) + " |", "|---|" + "---|" * len(ctrls),
+             "| all (runs) | " + " | ".join(f"{rate(env[c]['all'])} ({env[c]['all']['n']})" for c in ctrls) + " |",
+             "| first cause: peak over 1.5 f_d / overshoot over 2 % | "
+             + " | ".join(f"{env[c]['all']['causes']['peak']} / {env[c]['all']['causes']['overshoot']}" for c in ctrls)
+             + " |",
+             "| first cause: contact lost / no contact / unstable / error | "
+             + " | ".join(" / ".join(str(env[c]["all"]["causes"][k]) for k in ("contact_lost", "no_contact", "unstable",
+                                                                                "error")) for c in ctrls) + " |"]
+    for dim, value, label in _HEADLINE_ROWS:
+        if all(value in env[c]["by"].get(dim, {}) for c in ctrls):
+            lines.append(f"| {label} | " + " | ".join(rate(env[c]["by"][dim][value]) for c in ctrls) + " |")
+    return "\n".join(lines)
+
+
+def false_triggers(data: dict) -> str:
+    hold, hours = data["today"]["hold_ticks"], data["free_space_s"] / 3600
+    lines = ["| sensor | threshold | filtered σ | largest free-space f_meas (margin) | false triggers / h |"
+             " delay median / max |", "|---|---|---|---|---|---|"]
+    for name, s in data["sensors"].items():
+        t = next(x for x in s["settings"] if x["factor"] == 1.0 and x["hold"] == hold)
+        ms = [_n(None if t[k] is None else t[k] * 1e3, ".0f") for k in ("delay_median", "delay_max")]
+        lines.append(f"| {name} | {s['threshold_today_n']:.2f} N | {s['filtered_noise_std_n']:.3f} N | "
+                     f"{s['largest_free_space_f_meas_n']:.2f} N ({s['margin_n']:+.2f} N, "
+                     f"{s['margin_sigmas']:+.1f} σ) | {t['false_triggers'] / hours:g} | {ms[0]} / {ms[1]} ms |")
+    return "\n".join(lines) + (f"\n\nToday's detector: {hold}-tick hold at 1x `runner.contact_threshold(scn)`; "
+                               f"{data['free_space_s'] / 3600:g} h of free space per profile ({data['episodes']} "
+                               f"episodes of {data['episode_s']:g} s), {data['wall_s']:.0f} s wall.")
+
+
+def noise_lag_must_hold(data: dict) -> str:
+    pairs = [k.split("/", 1) for k in data]
+    ctrls = _in_order((c for c, _ in pairs), DEFAULT_CONTROLLERS)
+    surfaces = _in_order((s for _, s in pairs), DEFAULT_SURFACES)
+
+    def cell(r: dict | None) -> str:
+        if r is None:
+            return "–"
+        checks = (("peak_over", "over 1.5 f_d"), ("contact_lost", "lost contact"), ("unstable", "unstable"))
+        bad = [f"{r[k]}/{r['runs']} {what}" for k, what in checks if r[k]]
+        return (", ".join(bad) or "pass") + f" (≤ {r['max_peak_n']:.1f} N; lag ≤ {r['max_lag_mm']:.1f} mm)"
+
+    lines = ["| controller | " + " | ".join(surfaces) + " |", "|---|" + "---|" * len(surfaces)]
+    lines += [f"| {c} | " + " | ".join(cell(data.get(f"{c}/{s}")) for s in surfaces) + " |" for c in ctrls]
+    return "\n".join(lines)
+
+
 TABLES: dict[str, tuple[str, str, Callable[[dict], str]]] = {
     "force-mode-validation": ("docs/ur-force-mode.md", "benchmarks/force_mode_fit.json", force_mode_validation),
     "force-mode-tuning": ("docs/ur-force-mode.md", "benchmarks/ur_force_mode_tuning.json", force_mode_tuning),
     "force-mode-predictions": ("docs/ur-force-mode.md", "benchmarks/force_mode_predictions.json",
                                force_mode_predictions),
+    "results-table": ("README.md", "benchmarks/baseline.json", results_table),
+    "results-full": ("docs/results.md", "benchmarks/baseline.json", results_full),
+    "speed-table": ("docs/speed.md", "benchmarks/speed.json", speed_table),
+    "speed-targets": ("docs/speed.md", "benchmarks/speed.json", speed_targets),
+    "gym-speed": ("docs/gym.md", "benchmarks/gym_speed.json", gym_speed),
+    "ray-speed": ("docs/ray.md", "benchmarks/ray_speed.json", ray_speed),
+    "robustness-headline": ("docs/robustness.md", "benchmarks/robustness/envelope.json", robustness_headline),
+    "false-triggers": ("docs/robustness.md", "benchmarks/false_triggers.json", false_triggers),
+    "noise-lag-must-hold": ("docs/robustness.md", "benchmarks/noise-lag/must-hold.json", noise_lag_must_hold),
 }
 
 
