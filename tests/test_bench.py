@@ -204,7 +204,12 @@ def test_ray_missing_gives_clear_error() -> None:
 def test_pool_matches_in_process(tmp_path: Path) -> None:
     """Determinism across processes: the same case gives the same metrics in the pool and alone."""
     cases = matrix(["plane"], ["constant"], ["hfpc", "cfpc"], 1, duration=4.5)  # reaches the traverse: ok
-    pooled = bench.execute(cases, jobs=2, results_path=tmp_path / "results.jsonl")
+    from cfpc_mj.experiments.store import ResultStore
+
+    store = ResultStore(tmp_path)
+    store.open(resume=False)
+    pooled = bench.execute(cases, jobs=2, store=store)
+    assert sorted(r["key"] for r in store.read()) == sorted(c.key for c in cases)  # each appended as it finished
     alone = [bench.run_case(c) for c in cases]
     assert [r.case for r in pooled] == cases
     for p, a in zip(pooled, alone, strict=True):

@@ -36,7 +36,8 @@ from cfpc_mj.controllers.presets import with_role
 from cfpc_mj.errors import CfpcError
 from cfpc_mj.experiments.case import SCENARIO_PARAMS, Case, CaseResult, build_controller, build_scenario, run_case
 from cfpc_mj.experiments.pool import run_pool
-from cfpc_mj.outputs import atomic_savefig, atomic_write_json, atomic_write_text, dumps_strict, set_aside
+from cfpc_mj.experiments.store import ResultStore, read_records
+from cfpc_mj.outputs import atomic_savefig, atomic_write_json, atomic_write_text
 
 __all__ = ["Case", "CaseResult", "GATED_METRICS", "SCENARIO_PARAMS", "Tolerance", "bench", "build_controller",
            "build_scenario", "compare", "execute", "matrix", "run_case", "sweep"]
@@ -111,22 +112,18 @@ def check_cases(cases: Sequence[Case]) -> None:
 
 
 # -- execution ---------------------------------------------------------------------------------------
-def execute(cases: Sequence[Case], jobs: int = 2, results_path: Path | None = None,
+def execute(cases: Sequence[Case], jobs: int = 2, store: ResultStore | None = None,
             ray: str | None = None,
             on_result: Callable[[CaseResult], None] | None = None) -> list[CaseResult]:
     """Run cases, each through case.run_case (the one run path; a Case subclass adds its command's
-    extras by its hooks); append each finished one to results_path (JSON lines) at once. jobs <= 1
-    runs in this process (no pool); ray: a Ray address ('auto', 'ray://host:10001', 'local') to run
-    there instead. A worker that died gives the case's own failed result (`Case.failed`)."""
-    if results_path is not None:
-        results_path.parent.mkdir(parents=True, exist_ok=True)
+    extras by its hooks); append each finished one to `store` (store.py, opened by the caller) at once.
+    jobs <= 1 runs in this process (no pool); ray: a Ray address ('auto', 'ray://host:10001', 'local')
+    to run there instead. A worker that died gives the case's own failed result (`Case.failed`)."""
     done: list[CaseResult] = []
 
     def record(r: CaseResult) -> None:
-        if results_path is not None:
-            with results_path.open("a") as f:
-                f.write(dumps_strict(r.to_record()) + "\n")  # strict JSON: NaN/inf as null
-                f.flush()
+        if store is not None:
+            store.append(r)
         done.append(r)
         if on_result:
             on_result(r)
@@ -369,14 +366,13 @@ def _record_case(rec: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in (rec.get("case") or {}).items()}
 
 
-def resumable(results_path: Path, cases: Sequence[Case]) -> tuple[list[dict[str, Any]], list[CaseResult]]:
-    """What --resume keeps of results_path: (every complete record, to be written back; the results
+def resumable(store: ResultStore, cases: Sequence[Case]) -> tuple[list[dict[str, Any]], list[CaseResult]]:
+    """What --resume keeps of the store: (every complete record, to be written back; the results
     of this matrix's cases among them). A record whose key is a case of the matrix but whose case
     differs (another duration, parameters, controller config) raises ResumeError: its metrics are
     not this matrix's. Records of other cases are kept in the file and left out of the summary."""
-    from cfpc_mj.experiments.store import read_records
-
-    recs = read_records(results_path)
+    results_path = store.path
+    recs = store.read()
     want = {c.key: json.loads(json.dumps(asdict(c))) for c in cases}  # as JSON holds it (lists, not tuples)
     mine: dict[str, CaseResult] = {}
     for rec in recs:
@@ -403,15 +399,14 @@ def bench(cases: Sequence[Case], out: Path, jobs: int = 2, ray: str | None = Non
     is called once the cases to run are known."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    results_path = out / "results.jsonl"
-    previous = None
+    store = ResultStore(out)
     kept: list[CaseResult] = []
     if resume:
-        recs, kept = resumable(results_path, cases)
-        # rewritten without a line cut by a kill, so that new records start on a line of their own
-        atomic_write_text(results_path, "".join(dumps_strict(r) + "\n" for r in recs))
+        recs, kept = resumable(store, cases)
+        store.open(resume=True, keep=recs)
     else:
-        previous = set_aside(results_path)
+        store.open(resume=False)
+    previous = store.previous
     done_keys = {r.case.key for r in kept}
     todo = [c for c in cases if c.key not in done_keys]
     if on_start:
@@ -428,7 +423,7 @@ def bench(cases: Sequence[Case], out: Path, jobs: int = 2, ray: str | None = Non
             on_result(r)
 
     try:
-        execute(todo, jobs=jobs, results_path=results_path, ray=ray, on_result=collect)
+        execute(todo, jobs=jobs, store=store, ray=ray, on_result=collect)
     except KeyboardInterrupt:  # summarise what finished (it is all in results.jsonl), then stop
         done = kept + new
         write_outputs(_in_order(done, cases), out, {**base, "n_done": len(done), "interrupted": True,
@@ -459,8 +454,6 @@ def _result_from_record(r: dict[str, Any]) -> CaseResult:
 def load_results(path: Path) -> list[CaseResult]:
     """CaseResults back from a results.jsonl (e.g. to re-summarise an interrupted matrix); a line cut
     by a kill is skipped."""
-    from cfpc_mj.experiments.store import read_records
-
     return [_result_from_record(r) for r in read_records(Path(path))]
 
 
@@ -558,7 +551,7 @@ def _run_and_report(cases: Sequence[Case], out: Path, jobs: int, ray: str | None
         require_ray(ray)
         check_cases(cases)
         if resume:
-            n_before = len(resumable(out / "results.jsonl", cases)[1])
+            n_before = len(resumable(ResultStore(out), cases)[1])
     except (RayUnavailable, ScenarioError, ControllerError, ValueError) as exc:
         return print_error(str(exc))
     from cfpc_mj.outputs import OutputError, hold_out_dir

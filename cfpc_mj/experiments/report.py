@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import pickle
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -44,7 +43,8 @@ from cfpc_mj.controllers.presets import label as preset_label
 from cfpc_mj.controllers.presets import the_one
 from cfpc_mj.experiments.bench import DEFAULT_CONTROLLERS, execute
 from cfpc_mj.experiments.case import Case, CaseResult, build_controller, build_scenario
-from cfpc_mj.outputs import atomic_savefig, atomic_write_bytes, atomic_write_json, atomic_write_text, set_aside
+from cfpc_mj.experiments.store import ResultStore
+from cfpc_mj.outputs import atomic_savefig, atomic_write_json, atomic_write_text
 
 SURFACES = ("plane", "slope", "curved", "stepped", "complex")
 #: The presets the paper's evaluation is about (sections 1-8 and the claims table): the careful HFPC
@@ -197,54 +197,39 @@ def _features(trace) -> dict[str, float]:
 
 def run_cases(cases: Sequence[ReportCase], jobs: int = 2,
               progress: Callable[[int, int, CaseResult], None] | None = None,
-              done: dict[str, CaseResult] | None = None, cache: Path | None = None) -> dict[str, CaseResult]:
+              done: dict[str, CaseResult] | None = None, store: ResultStore | None = None) -> dict[str, CaseResult]:
     """Run every case through bench.execute (the shared spawn pool of `jobs` workers; in-process when
     jobs <= 1) with case.run_case; results by case name, filled into `done` as they finish (so that a
-    caller keeps them when Ctrl-C interrupts) and appended to `cache` (a stream of pickles, see
-    `read_cache`) when given. Cases already in `done` are not run again. A worker that died gives a
-    plain CaseResult with status 'failed' (no features)."""
+    caller keeps them when Ctrl-C interrupts) and appended to `store` (the pickle ResultStore, see
+    `read_cache`) when given. Cases already in `done` are not run again. A worker that died gives the
+    case's failed result (no features)."""
     done = {} if done is None else done
     total = len(cases)
     todo = [c for c in cases if c.key not in done]
 
     def record(r: CaseResult) -> None:
         done[r.case.key] = r
-        if cache is not None:
-            with cache.open("ab") as f:
-                pickle.dump(r, f)
-                f.flush()
         if progress:
             progress(len(done), total, r)
 
-    execute(todo, jobs=jobs, on_result=record)
+    execute(todo, jobs=jobs, store=store, on_result=record)
     return done
 
 
-#: The report's resume cache in its --out: every finished run's result as it comes (pickles).
-CACHE_NAME = "results.pkl"
-
-
-def read_cache(path: Path, cases: Sequence[ReportCase]) -> dict[str, CaseResult]:
-    """The results in a report's cache that --resume can keep: those of a case of this plan with the
+def read_cache(store: ResultStore, cases: Sequence[ReportCase]) -> dict[str, CaseResult]:
+    """The results in a report's store that --resume can keep: those of a case of this plan with the
     very same settings, whose saved trace (if the case saves one) is still there. A record cut short by a
     kill ends the reading; a record of another plan or code is skipped (it is run again)."""
     want = {c.key: c for c in cases}
     kept: dict[str, CaseResult] = {}
-    if not path.exists():
-        return kept
-    with path.open("rb") as f:
-        while True:
-            try:
-                r = pickle.load(f)
-            except Exception:  # noqa: BLE001 - the end, a truncated last record, or one this code cannot read
-                break
-            case = want.get(getattr(getattr(r, "case", None), "key", None))
-            if case is None or r.case != case:
-                continue
-            if case.save and case.runs_dir and r.status != "failed" and \
-                    not (Path(case.runs_dir) / case.name / "trace.npz").exists():
-                continue
-            kept[case.key] = r
+    for r in store.read():
+        case = want.get(getattr(getattr(r, "case", None), "key", None))
+        if case is None or r.case != case:
+            continue
+        if case.save and case.runs_dir and r.status != "failed" and \
+                not (Path(case.runs_dir) / case.name / "trace.npz").exists():
+            continue
+        kept[case.key] = r
     return kept
 
 
@@ -1003,17 +988,13 @@ def make_report(out_dir: str | Path, jobs: int = 2, quick: bool = False, plan: P
     plan = plan or (Plan.quick() if quick else Plan())
     t0 = time.perf_counter()
     case_list = plan_cases(plan, candidates, runs_dir=out / "runs")
-    cache = out / CACHE_NAME
-    if resume:
-        res: dict[str, CaseResult] = read_cache(cache, case_list)
-        # rewritten with what is kept (a record cut by a kill is gone), atomically: a kill now loses nothing
-        atomic_write_bytes(cache, b"".join(pickle.dumps(r) for r in res.values()))
-    else:
-        set_aside(cache)  # renamed results.<time>.pkl
-        res = {}
+    store = ResultStore(out, "pickle")  # results.pkl: the report's results hold arrays (grinding profiles)
+    res: dict[str, CaseResult] = read_cache(store, case_list) if resume else {}
+    # resume: rewritten with what is kept (a record cut by a kill is gone); else the old file set aside
+    store.open(resume, keep=list(res.values()))
     n_resumed = len(res)
     try:
-        run_cases(case_list, jobs=jobs, progress=progress, done=res, cache=cache)
+        run_cases(case_list, jobs=jobs, progress=progress, done=res, store=store)
     except KeyboardInterrupt:  # what finished is listed (its traces are in runs/); no report from part of it
         atomic_write_json(out / "interrupted.json", {
             "interrupted": True, "n_cases": len(case_list), "n_done": len(res), "n_resumed": n_resumed,

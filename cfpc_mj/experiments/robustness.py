@@ -46,8 +46,8 @@ from cfpc_mj.controllers.presets import with_role
 from cfpc_mj.errors import CfpcError
 from cfpc_mj.experiments.bench import execute
 from cfpc_mj.experiments.case import Case, CaseResult
-from cfpc_mj.experiments.store import read_records
-from cfpc_mj.outputs import atomic_savefig, atomic_write_json, atomic_write_text, dumps_strict, set_aside
+from cfpc_mj.experiments.store import ResultStore, read_records
+from cfpc_mj.outputs import atomic_savefig, atomic_write_json, atomic_write_text
 
 #: Grid dimensions (names used by --axes and in the tables) -> RobustCase field.
 DIMENSIONS: dict[str, str] = {"scenario": "surface", "sensor": "sensor", "lag": "lag", "robot": "robot",
@@ -440,19 +440,15 @@ def run_grid(grid: Grid, out: Path, jobs: int = 2, ray: str | None = None, resum
     on_start(n_todo, n_done) is called once the cases to run are known."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    results = out / "results.jsonl"
+    store = ResultStore(out)
     grid_file = out / "grid.json"
     meta = grid.to_json()
     if resume and grid_file.exists():
         old = json.loads(grid_file.read_text())
         if old.get("episode") != meta["episode"] or old.get("profile") != meta["profile"]:
             raise GridError(f"--resume: {grid_file} was written for another episode or profile; use a new --out")
-    done = read_records(results) if resume else []
-    previous = None
-    if resume:  # rewrite without a line cut by a kill, so that new records start on a line of their own
-        atomic_write_text(results, "".join(dumps_strict(r) + "\n" for r in done))
-    else:
-        previous = set_aside(results)  # renamed results.<time>.jsonl, not deleted
+    done = store.open(resume)  # resume: the complete records; else an old file set aside, not deleted
+    previous = store.previous
     atomic_write_json(grid_file, meta, indent=1)
     cases = grid.cases()
     done_keys = {r["key"] for r in done}
@@ -462,7 +458,7 @@ def run_grid(grid: Grid, out: Path, jobs: int = 2, ray: str | None = None, resum
     t0 = time.perf_counter()
     interrupted = False
     try:
-        execute(todo, jobs=jobs, results_path=results, ray=ray, on_result=on_result)
+        execute(todo, jobs=jobs, store=store, ray=ray, on_result=on_result)
     except KeyboardInterrupt:
         interrupted = True
         raise
@@ -472,7 +468,7 @@ def run_grid(grid: Grid, out: Path, jobs: int = 2, ray: str | None = None, resum
                     "interrupted": interrupted, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         if previous is not None:
             run_meta["previous_results"] = previous.name
-        envelope = write_maps(read_records(results), grid, out, axes, run_meta, maps=not interrupted)
+        envelope = write_maps(store.read(), grid, out, axes, run_meta, maps=not interrupted)
     return envelope
 
 
