@@ -198,22 +198,59 @@ def test_staging_copies_files_a_yaml_names(tmp_path):
     assert data["name"] == "plain"
 
 
+#: Holds the head node's one CPU with an actor pinned there (Ray's `node:__internal_head__` resource) until
+#: its stdin closes: while it holds, every case must run on the worker node.
+HOLD_HEAD = """
+import ray, sys
+ray.init(address=sys.argv[1], logging_level="ERROR")
+
+@ray.remote(num_cpus=1, resources={"node:__internal_head__": 0.001})
+class Hold:
+    def ready(self):
+        return True
+
+h = Hold.remote()
+ray.get(h.ready.remote())
+print("held", flush=True)
+sys.stdin.read()
+"""
+
+
 def test_a_killed_worker_node_costs_only_its_cases(cluster, tmp_path, pooled):
     """Kill the worker node's processes by PID once it runs cases: its cases run again on the head,
     the matrix completes with every case once, and the metrics are the pool's. A new worker node
-    replaces the dead one afterwards."""
+    replaces the dead one afterwards. Deterministic on a busy machine: the head's CPU is held until the
+    kill, so the worker node is sure to get the cases (it once lost a race with the head for all four)."""
+    import subprocess
+    import sys
+    import threading
+
     cases = _cases(4)
     idle = len(cluster.node_pids(1))  # ray start, raylet, agents
     killed: set[int] = set()
+    hold = subprocess.Popen([sys.executable, "-c", HOLD_HEAD, cluster.address], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True, env=cluster.env())
+    stop = threading.Event()
 
-    def on_result(r) -> None:
-        if not killed and len(cluster.node_pids(1)) > idle:  # once the worker node has case workers
-            killed.update(cluster.kill_node(1))
+    def kill_once_it_runs_cases() -> None:
+        while not stop.wait(0.05):
+            if len(cluster.node_pids(1)) > idle:  # the worker node has case workers
+                killed.update(cluster.kill_node(1))
+                hold.stdin.close()  # the head's CPU is free: the lost cases run there
+                return
 
     out = tmp_path / "kill"
+    killer = threading.Thread(target=kill_once_it_runs_cases, daemon=True)
     try:
-        summary = bench.bench(cases, out, ray=cluster.address, on_result=on_result)
+        assert hold.stdout.readline().strip() == "held", "could not hold the head's CPU"
+        killer.start()
+        summary = bench.bench(cases, out, ray=cluster.address)
     finally:
+        stop.set()
+        killer.join(timeout=30)
+        if hold.poll() is None:
+            hold.kill()
+        hold.wait(timeout=30)
         if killed:
             cluster.restart_worker(1)
     assert killed, "the worker node was never killed"

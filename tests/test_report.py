@@ -27,13 +27,19 @@ def test_plans_have_unique_keys_and_quick_is_small() -> None:
         for cands in ((), (EXAMPLE,)):
             keys = [j.key for j in plan_cases(plan, cands)]
             assert len(keys) == len(set(keys))
-    assert len(plan_cases(Plan.quick())) < 30 < len(plan_cases(Plan()))
+    assert len(plan_cases(Plan.quick())) < 40 < len(plan_cases(Plan()))  # quick: 35 (section 9 adds 7)
 
 
 def test_candidates_add_runs_only_when_given_and_reuse_the_tracking_runs() -> None:
     plan = Plan.quick()
+    from cfpc_mj.experiments.report import FORCE_MODE_SECTION
+
     plain = plan_cases(plan)
-    assert not [c for c in plain if c.name.startswith("vs/")]  # without a candidate: today's report
+    # without a candidate: only section 9's runs (CFPC against UR's force_mode, traces saved)
+    vs = {(c.surface, c.controller) for c in plain if c.name.startswith("vs/")}
+    assert all(c.save for c in plain if c.name.startswith("vs/"))
+    assert vs == {(s, c) for s in candidate_surfaces(plan) for c in FORCE_MODE_SECTION} - {
+        (c.surface, c.controller) for c in plain if c.name.startswith("track/") and c.profile == "constant"}
     with_c = plan_cases(plan, (EXAMPLE,))
     assert with_c[:len(plain)] == plain
     extra = with_c[len(plain):]
@@ -42,7 +48,7 @@ def test_candidates_add_runs_only_when_given_and_reuse_the_tracking_runs() -> No
     # every (surface, controller) pair is run exactly once; the paper-world baselines already in the
     # tracking section (same scenario, seed, duration, parameters) are not run again
     pairs = {(c.surface, c.controller) for c in extra}
-    want = {(s, c) for s in candidate_surfaces(plan) for c in (*DEFAULT_CONTROLLERS, EXAMPLE)}
+    want = {(s, c) for s in candidate_surfaces(plan) for c in (*DEFAULT_CONTROLLERS, EXAMPLE)} - vs
     tracked = {(c.surface, c.controller) for c in plain if c.name.startswith("track/") and c.profile == "constant"}
     assert pairs == want - tracked and len(extra) == len(pairs)
     assert ("plane", "cfpc") in tracked and ("plane", "cfpc") not in pairs
@@ -108,10 +114,35 @@ def test_quick_report_writes_the_figures(quick_report: Path) -> None:
 
 
 @slow_report
+def test_quick_report_sets_cfpc_against_ur_force_mode(quick_report: Path) -> None:
+    """Section 9: the proposed and the real-world CFPC against UR's force_mode presets on both worlds, a
+    row per surface and controller, and the force figure from their saved traces."""
+    from cfpc_mj.controllers.presets import with_role
+    from cfpc_mj.experiments.report import FORCE_MODE_SECTION
+
+    text = quick_report.read_text()
+    sec = text.split("## 9. CFPC against UR's force_mode")[1].split("\n## ")[0]
+    assert set(with_role("force-mode")) <= set(FORCE_MODE_SECTION) and "cfpc" in FORCE_MODE_SECTION
+    rows = [ln for ln in sec.splitlines() if ln.startswith("| plane")]
+    assert [r.split(" | ")[1] for r in rows] == list(FORCE_MODE_SECTION) * 2  # plane, then plane-ur5e
+    for r in rows:
+        cells = [c.strip() for c in r.strip("|").split("|")]
+        assert cells[-1].split(" (")[0] in ("ok", "degraded", "unstable", "no-contact", "protective-stop"), r
+        assert not cells[-1].endswith("at )"), r  # a reason is cut at a clause, never before its number
+        if cells[-1] == "ok":
+            assert all(float(c) >= 0 for c in cells[2:8]), r
+    assert "](fig/force-mode.png)" in sec
+    png = quick_report.parent / "fig" / "force-mode.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for c in FORCE_MODE_SECTION:  # every curve of the figure is a saved trace
+        assert (quick_report.parent / "runs" / f"vs/plane-ur5e/{c}" / "trace.npz").is_file(), c
+
+
+@slow_report
 def test_quick_report_has_the_candidate_section(quick_report: Path) -> None:
     text = quick_report.read_text()
     assert text.count("Candidate against the baselines") == 1
-    sec = text.split("## 9. Candidate against the baselines")[1]
+    sec = text.split("## 10. Candidate against the baselines")[1]
     rows = [ln for ln in sec.splitlines() if ln.startswith("| plane")]
     # 2 surfaces (both worlds) x (candidate + 3 baselines), each a row with a number in every column
     assert len(rows) == 2 * (1 + len(DEFAULT_CONTROLLERS))

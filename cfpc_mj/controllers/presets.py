@@ -3,7 +3,8 @@ parameters, a short label for tables and plots, and the roles by which the comma
 
 Every command reads this table and nothing else: the registry (`cfpc-bench controllers`, specs), bench's
 default matrix (role `bench`), the robustness grid's default controllers (role `robustness`) and the
-report's paper presets (roles `paper-careful`, `paper-proposed`, `paper-naive`). No command names a
+report's paper presets (roles `paper-careful`, `paper-proposed`, `paper-naive`) and its force-mode section
+(roles `force-mode`, `real-world`). No command names a
 controller in its code; a description states numbers only through the parameters it is made from, so it
 cannot drift from them (the old hand-written "20 ms debounce" of cfpc-robust was 4 ms in its parameters).
 """
@@ -14,8 +15,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-#: The roles a preset can have (see the module doc).
-ROLES = ("bench", "robustness", "paper-careful", "paper-proposed", "paper-naive")
+#: The roles a preset can have (see the module doc): `force-mode` the presets of UR's own force_mode and
+#: `real-world` the project's CFPC for a real UR's world, which the report's section "CFPC against UR's
+#: force_mode" sets beside the paper's proposed controller.
+ROLES = ("bench", "robustness", "paper-careful", "paper-proposed", "paper-naive", "force-mode", "real-world")
 
 
 @dataclass(frozen=True)
@@ -72,11 +75,11 @@ def _table() -> dict[str, Preset]:
         Preset("hfpc", C, fp.HFPC, _describe_hfpc, "HFPC (careful: bumpless, debounced)",
                ("bench", "robustness", "paper-careful")),
         Preset("cfpc", C, fp.CFPC, _describe_cfpc, "CFPC", ("bench", "robustness", "paper-proposed")),
-        Preset("cfpc-robust", C, fp.CFPC_ROBUST, _describe_cfpc_robust, "cfpc-robust", ("bench",)),
+        Preset("cfpc-robust", C, fp.CFPC_ROBUST, _describe_cfpc_robust, "cfpc-robust", ("bench", "real-world")),
         Preset("hfpc-naive", C, fp.HFPC_NAIVE, _describe_hfpc_naive, "HFPC-naive (baseline: force law from t = 0)",
                ("paper-naive",)),
     ]
-    rows += [Preset(name, fm.URForceMode, params, fm.describe, name, ("bench",))
+    rows += [Preset(name, fm.URForceMode, params, fm.describe, name, ("bench", "force-mode"))
              for name, params in fm.PRESETS.items()]
     return {p.name: p for p in rows}
 

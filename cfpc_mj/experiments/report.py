@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from cfpc_mj.controllers.presets import label as preset_label
-from cfpc_mj.controllers.presets import the_one
+from cfpc_mj.controllers.presets import the_one, with_role
 from cfpc_mj.experiments.bench import DEFAULT_CONTROLLERS, execute
 from cfpc_mj.experiments.case import Case, CaseResult, build_controller, build_scenario
 from cfpc_mj.experiments.store import ResultStore
@@ -52,6 +52,9 @@ SURFACES = ("plane", "slope", "curved", "stepped", "complex")
 #: (controllers/presets.py; no controller is named here); a candidate's section compares with
 #: bench.DEFAULT_CONTROLLERS instead.
 CAREFUL, PROPOSED, NAIVE = the_one("paper-careful"), the_one("paper-proposed"), the_one("paper-naive")
+#: Section 9, "CFPC against UR's force_mode": the proposed CFPC and the project's CFPC for a real UR's world
+#: against UR's own force_mode presets (roles in controllers/presets.py).
+FORCE_MODE_SECTION = (PROPOSED, *with_role("real-world"), *with_role("force-mode"))
 PAPER_PRESETS = (CAREFUL, PROPOSED, NAIVE)
 PAPER_RA = {"before": 0.49, CAREFUL: 0.059, PROPOSED: 0.031}  #: um, the paper's grinding result
 NO_OVERSHOOT_PCT = 2.0  #: the "no overshoot" criterion on the true force (%)
@@ -348,7 +351,8 @@ def plan_cases(plan: Plan, candidates: Sequence[str] = (), runs_dir: Path | str 
             for c in (CAREFUL, PROPOSED, NAIVE):
                 cases.append(ReportCase(surf, prof, c, 0, plan.duration, name=f"track/{surf}/{prof}/{c}",
                                         scenario=_s_end(plan.s_end),
-                                        save=(prof == "variable" and c != NAIVE),
+                                        save=(prof == "variable" and c != NAIVE)
+                                        or (prof == "constant" and c in FORCE_MODE_SECTION),
                                         grind=(surf == "plane" and prof == "constant"), runs_dir=rd))
     for seed in plan.grind_seeds:
         if seed == 0 and "plane" in plan.surfaces:
@@ -383,8 +387,14 @@ def plan_cases(plan: Plan, candidates: Sequence[str] = (), runs_dir: Path | str 
     if "control_rate" in plan.sens:
         for c in (PROPOSED, CAREFUL):
             cases.append(_sens_case("rate125_slow", 0.0075, c, plan.short + 1.0))
+    have = {c.run_id for c in cases}
+    for surf in candidate_surfaces(plan):  # section 9: traces saved for its force figure
+        for c in FORCE_MODE_SECTION:
+            vs = dataclasses.replace(_vs_case(plan, surf, c), save=True, runs_dir=rd)
+            if vs.run_id not in have:
+                cases.append(vs)
+                have.add(vs.run_id)
     if candidates:
-        have = {c.run_id for c in cases}
         for surf in candidate_surfaces(plan):
             for c in dict.fromkeys((*DEFAULT_CONTROLLERS, *candidates)):
                 vs = _vs_case(plan, surf, c)
@@ -435,10 +445,24 @@ def _feat(r: CaseResult | None, key: str) -> float:
     return float(getattr(r, "feat", {}).get(key, float("nan"))) if r is not None else float("nan")
 
 
+def _short(reason: str, limit: int = 90) -> str:
+    """A reason for a table cell: its whole clauses ('; '-separated) that fit in `limit` characters, or its
+    start cut at a word with an ellipsis (never a sentence cut before its number)."""
+    out = ""
+    for part in reason.split("; "):
+        nxt = f"{out}; {part}" if out else part
+        if len(nxt) > limit:
+            break
+        out = nxt
+    if out:
+        return out + ("; …" if len(out) < len(reason) else "")
+    return reason[:limit].rsplit(" ", 1)[0] + " …"
+
+
 def _status(r: CaseResult | None) -> str:
     if r is None:
         return "missing"
-    txt = r.status if not r.reason else f"{r.status} ({r.reason[:60]})"
+    txt = r.status if not r.reason else f"{r.status} ({_short(r.reason)})"
     if _feat(r, "false_contact") > 0:
         touch = _feat(r, "t_touch")
         txt += (f"; false contact detection at {_feat(r, 't_detect'):.2f} s, true contact "
@@ -962,6 +986,98 @@ def _sec_candidate(res: dict[str, CaseResult], plan: Plan, out: Path, spec: str,
         f"![candidate {spec}](fig/{name})", ""])
 
 
+def _saved_trace(res: dict[str, CaseResult], run_id: tuple):
+    """The saved trace of the run with this run_id (any section's), or None."""
+    from cfpc_mj.loop.trace import Trace
+
+    for r in res.values():
+        c = r.case
+        if isinstance(c, ReportCase) and c.run_id == run_id and c.save and c.runs_dir:
+            path = Path(c.runs_dir) / c.name / "trace.npz"
+            if path.exists():
+                return Trace.load(path)
+    return None
+
+
+def _sec_force_mode(res: dict[str, CaseResult], plan: Plan, out: Path, number: int) -> str:
+    """Section `number`: the proposed CFPC and the real-world CFPC against UR's own force_mode presets
+    (FORCE_MODE_SECTION) on candidate_surfaces(plan), constant profile, seed 0: a table, a count of the
+    surfaces where a CFPC is at least as good as the best force-mode preset, and fig/force-mode.png (the
+    true contact force of each controller over time, one panel per surface)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by_id = {r.case.run_id: r for r in res.values() if isinstance(r.case, ReportCase)}
+    surfaces = candidate_surfaces(plan)
+    cfpcs = [c for c in FORCE_MODE_SECTION if c not in with_role("force-mode")]
+    modes = [c for c in FORCE_MODE_SECTION if c in with_role("force-mode")]
+
+    def get(surf: str, c: str) -> CaseResult | None:
+        return by_id.get(_vs_case(plan, surf, c).run_id)
+
+    rows = [[surf, c] + [_cell(_m(r, k), d) for k, _, d in VS_COLS] + [_status(r)]
+            for surf in surfaces for c in FORCE_MODE_SECTION for r in [get(surf, c)]]
+    ok = {c: sum(1 for s in surfaces if (r := get(s, c)) is not None and r.status == "ok") for c in FORCE_MODE_SECTION}
+    wins = []
+    for c in cfpcs:
+        for key, head, _ in VS_COLS[:3]:
+            n_ok = n = 0
+            for surf in surfaces:
+                base = [abs(_m(rb, key)) for m in modes if (rb := get(surf, m)) is not None and rb.status in MEASURED
+                        and math.isfinite(_m(rb, key))]
+                rc = get(surf, c)
+                if not base:  # no force-mode preset completed here: CFPC wins if it completed at all
+                    n += 1
+                    n_ok += rc is not None and rc.status == "ok"
+                    continue
+                cand = _m(rc, key) if rc is not None and rc.status in MEASURED else float("nan")
+                n += 1
+                n_ok += math.isfinite(cand) and abs(cand) <= min(base)
+            wins.append([c, head, f"{n_ok} / {n}"])
+    cols = 2
+    nrow = max(1, math.ceil(len(surfaces) / cols))
+    fig, axes = plt.subplots(nrow, cols, figsize=(11.0, 2.4 * nrow), squeeze=False, sharey=True)
+    for ax, surf in zip(axes.flat, surfaces, strict=False):
+        for j, c in enumerate(FORCE_MODE_SECTION):
+            tr = _saved_trace(res, _vs_case(plan, surf, c).run_id)
+            if tr is None or tr.n < 2:
+                continue
+            dt = float(np.median(np.diff(tr["t"])))
+            ax.plot(tr["t"], _smooth(np.nan_to_num(tr["f_true"]), max(1, int(round(0.02 / dt)))), lw=0.9,
+                    color=f"C{j}", label=c, ls="-" if c in cfpcs else "--")
+            if j == 0:
+                ax.plot(tr["t"], tr["f_des"], color="k", lw=0.6, ls=":", label="desired")
+        ax.set_title(surf, fontsize=9)
+        ax.set_ylim(-2.0, 40.0)
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("t (s)", fontsize=8)
+    for ax in axes.flat[len(surfaces):]:
+        ax.set_visible(False)
+    axes[0, 0].set_ylabel("true contact force, 20 ms mean (N)", fontsize=8)
+    axes[0, 0].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    _save_figure(fig, out, "force-mode.png", dpi=110)
+    dur = "the scenario's duration" if plan.duration is None else f"{plan.duration:g} s runs"
+    return "\n".join([
+        f"## {number}. CFPC against UR's force_mode", "",
+        f"What a UR integrator already has, UR's own force_mode ({', '.join(modes)}; run on the simulated control "
+        "box as the robot runs it, docs/ur-force-mode.md), beside the paper's CFPC and the project's CFPC for a "
+        f"real UR's world ({', '.join(cfpcs)}) on {', '.join(surfaces)}: each surface in the paper's idealised "
+        f"world and in a real UR5e's world. Constant 10 N profile, seed 0, {dur}; the same metrics and status "
+        "rules as every controller (an impact over 1.5 x f_d is degraded). Runs ok: "
+        + ", ".join(f"{c} {ok[c]} of {len(surfaces)}" for c in FORCE_MODE_SECTION) + ".", "",
+        _table(["surface", "controller"] + [h for _, h, _ in VS_COLS] + ["status"], rows), "",
+        "Surfaces where each CFPC is at least as good as the best force-mode preset (absolute values, lower is "
+        "better; over the runs that completed; where no force-mode preset completed, a CFPC run that is ok "
+        "counts as better):", "",
+        _table(["controller", "metric", "<= best force mode"], wins), "",
+        "The figure: each run's true contact force (20 ms mean) over time, one panel per surface; the axis stops at "
+        "40 N (the peaks are in the table).", "",
+        "![CFPC against UR's force_mode](fig/force-mode.png)", ""])
+
+
 # -- entry points ------------------------------------------------------------------------------------
 def check_candidates(candidates: Sequence[str]) -> None:
     """Resolve and build each candidate controller spec before anything runs; raises
@@ -1011,7 +1127,8 @@ def make_report(out_dir: str | Path, jobs: int = 2, quick: bool = False, plan: P
     s6, _ = _sec_sensitivity(res, plan, out)
     s7 = _claims(res, plan, grind, stab)
     s8, _ = _sec_front(res, plan, out)
-    s9 = [_sec_candidate(res, plan, out, spec, 9 + i) for i, spec in enumerate(candidates)]
+    s9 = _sec_force_mode(res, plan, out, 9)
+    s10 = [_sec_candidate(res, plan, out, spec, 10 + i) for i, spec in enumerate(candidates)]
     n_bad = sum(r.status == "failed" for r in res.values())
     head = "\n".join([
         "# CFPC vs HFPC: reproduction of the paper's evaluation", "",
@@ -1022,13 +1139,14 @@ def make_report(out_dir: str | Path, jobs: int = 2, quick: bool = False, plan: P
         "hardware; grinding numbers come from a removal model. Forces N, lengths m unless stated, overshoot "
         "on the true contact force.", "",
         "Contents: 1 simulations (Figs. 4-6 style), 2 tracking tables, 3 grinding, 4 stability map, "
-        "5 ablation, 6 sensitivity and operating envelope, 7 claims table, 8 overshoot-settling front"
-        + (f", {9}-{8 + len(candidates)} candidate(s) against the baselines" if len(candidates) > 1 else
-           ", 9 candidate against the baselines" if candidates else "") + ".", ""])
+        "5 ablation, 6 sensitivity and operating envelope, 7 claims table, 8 overshoot-settling front, "
+        "9 CFPC against UR's force_mode"
+        + (f", 10-{9 + len(candidates)} candidate(s) against the baselines" if len(candidates) > 1 else
+           ", 10 candidate against the baselines" if candidates else "") + ".", ""])
     failed = [f"- `{k}`: {r.reason}" for k, r in sorted(res.items()) if r.status == "failed"]
     tail = ["## Runs that failed to run", "", *failed, ""] if failed else []
     report = out / "report.md"
-    atomic_write_text(report, "\n".join([head, s7, s1, s2, s3, s4, s5, s6, s8, *s9, *tail]))
+    atomic_write_text(report, "\n".join([head, s7, s1, s2, s3, s4, s5, s6, s8, s9, *s10, *tail]))
     return report
 
 
