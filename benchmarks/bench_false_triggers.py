@@ -9,11 +9,12 @@ Method (per sensor profile; plane scenario at 500 Hz, ideal robot, the profile's
    10 mm below nominal, so the tool never touches): the zeroing hold at the start pose (runner.zero_ticks), then
    `approach_s` s of the approach (2.5 s: the default scenario's time to its first contact). The
    noise-free F/T wrench and the joint angles of every tick are kept.
-2. That motion is replayed `episodes` times (one simulated hour = 3600 / 2.6 s episodes) through the
+2. That motion is replayed `episodes` times (one simulated hour = 3600 s / `episode_s`, the hold plus
+   the approach: 3 s with runner.ZERO_HOLD_S = 0.5 s and the default approach_s) through the
    profile's own sensor model, i.e. the SimBackend's sampling code (noise, resolution, bias, drift,
    low-pass, sample-and-hold, lag; one continuous random stream, seed 0), without stepping the
    physics again (the motion is the same every time; only the sensor differs). Each episode zeroes
-   the estimator on the second half of its hold, as ControlLoop.start does, then runs the
+   the estimator on its hold after the first runner.ZERO_SETTLE_S, as ControlLoop.start does, then runs the
    WrenchEstimator (gravity compensation + Kalman filter) over the approach: the free-space filtered
    force f_meas. A detector (force > threshold for `hold` ticks in a row, api.ContactDetector's rule)
    that latches in an episode is one false trigger (target: none). The margin: threshold minus the

@@ -15,14 +15,23 @@ committed JSON file:
   says): profile constant, one row per scenario, one column per controller (the matrix's order,
   bench.DEFAULT_SURFACES / DEFAULT_CONTROLLERS), each cell mean overshoot · largest peak · seeds ok.
 - `results-full` (docs/results.md): benchmarks/baseline.json: every cell of profile constant, every column.
-- `speed-table`, `speed-targets` (docs/speed.md): benchmarks/speed.json (benchmarks/bench_speed.py).
+- `speed-table`, `speed-targets`, `speed-ceiling` (docs/speed.md): benchmarks/speed.json
+  (benchmarks/bench_speed.py); `speed-matrix` (docs/speed.md): benchmarks/baseline.json's meta (the default
+  matrix's size and wall time).
+- `world-profiles`, `world-profiles-summary` (docs/world-profiles.md): benchmarks/baseline.json: the cells of
+  the `-ur5e` scenarios of bench.DEFAULT_SURFACES, profile constant, every controller.
+- `surfaces-controllers` (docs/surfaces.md): benchmarks/baseline.json: the cells of complex, casting and
+  blade, profile constant, every controller.
+- `facets-blade`, `facets-casting` (docs/surfaces.md): benchmarks/facets.json (benchmarks/bench_facets.py).
 - `gym-speed` (docs/gym.md): benchmarks/gym_speed.json (benchmarks/bench_gym.py).
 - `ray-speed` (docs/ray.md): benchmarks/ray_speed.json (benchmarks/bench_ray.py).
-- `robustness-headline` (docs/robustness.md): benchmarks/robustness/envelope.json (`cfpc-bench robustness`).
+- `robustness-headline`, `robustness-run` (docs/robustness.md): benchmarks/robustness/envelope.json
+  (`cfpc-bench robustness`): the envelope, and the run's size and wall time (its meta).
 - `false-triggers` (docs/robustness.md): benchmarks/false_triggers.json (benchmarks/bench_false_triggers.py),
   at today's detector setting.
 - `noise-lag-must-hold` (docs/robustness.md): benchmarks/noise-lag/must-hold.json
-  (benchmarks/bench_noise_lag_grid.py).
+  (benchmarks/bench_noise_lag_grid.py); `noise-lag-run` (docs/robustness.md): benchmarks/noise-lag/envelope.json
+  (the same run's grid, size and wall time).
 """
 
 from __future__ import annotations
@@ -164,6 +173,111 @@ def results_full(data: dict) -> str:
     return "\n".join(lines)
 
 
+def _settling(cell: dict) -> str:
+    """Mean settling time of the seeds that settled, and how many did when not all."""
+    n = len(_vals(cell, "settling_time"))
+    return _n(_mean(cell, "settling_time") if n else None, ".2f") + ("" if n == cell["n"] else f" ({n}/{cell['n']})")
+
+
+def _cell_table(data: dict, surfaces: Sequence[str]) -> str:
+    """The constant-profile cells of `surfaces` (in that order), every controller (the matrix's order)."""
+    _, ctrls, by = _cells(data)
+    lines = ["| scenario | controller | ok / seeds | overshoot true (%) | peak (N) | settling (s; seeds settled) |"
+             " RMSE (N) | contact losses |", "|---|---|---|---:|---:|---:|---:|---:|"]
+    for s in surfaces:
+        for c in ctrls:
+            cell = by.get((s, c))
+            if cell is None:
+                continue
+            ok = f"{cell['n_ok']}/{cell['n']}" if cell["n_ok"] == cell["n"] else _not_ok(cell).replace(" ok**", "**")
+            lines.append(f"| {s} | {c} | {ok} | {_n(_mean(cell, 'overshoot_pct'), '.1f')} | "
+                         f"{_n(_max(cell, 'peak_force_n'), '.1f')} | {_settling(cell)} | "
+                         f"{_n(_mean(cell, 'rmse'), '.2f')} | {_n(_sum(cell, 'contact_losses'), '.0f')} |")
+    return "\n".join(lines)
+
+
+def _ur5e_surfaces(data: dict) -> list[str]:
+    return [s for s in _cells(data)[0] if s.endswith("-ur5e")]
+
+
+def world_profiles(data: dict) -> str:
+    return _cell_table(data, _ur5e_surfaces(data))
+
+
+def world_profiles_summary(data: dict) -> str:
+    """Per controller, over the -ur5e scenarios: seeds ok, the range of the scenarios' mean overshoot, the
+    largest peak and where, contact losses, and the seeds that did not complete (unstable, ...)."""
+    surfaces = _ur5e_surfaces(data)
+    _, ctrls, by = _cells(data)
+    lines = []
+    for c in ctrls:
+        cells = [(s, by[(s, c)]) for s in surfaces if (s, c) in by]
+        if not cells:
+            continue
+        n_ok, n = sum(x["n_ok"] for _, x in cells), sum(x["n"] for _, x in cells)
+        os_ = [v for _, x in cells if (v := _mean(x, "overshoot_pct")) is not None]
+        peaks = [(v, s) for s, x in cells if (v := _max(x, "peak_force_n")) is not None]
+        losses = sum(_sum(x, "contact_losses") or 0 for _, x in cells)
+        other: dict[str, int] = {}
+        for _, x in cells:
+            for f in x["failed"]:
+                if f["status"] != "degraded":
+                    other[f["status"]] = other.get(f["status"], 0) + 1
+        parts = [f"{n_ok}/{n} seeds ok"]
+        if os_:
+            parts.append(f"mean overshoot {min(os_):.1f}–{max(os_):.1f} % by scenario")
+        if peaks:
+            pk, where = max(peaks)
+            parts.append(f"largest peak {pk:.1f} N ({where})")
+        parts.append(f"contact losses {losses:.0f}")
+        parts += [f"{k} {st}" for st, k in other.items()]
+        lines.append(f"- **{c}**: " + "; ".join(parts) + ".")
+    return "\n".join(lines)
+
+
+#: The free-form and file scenarios docs/surfaces.md shows from the default matrix.
+_FREEFORM_SURFACES = ("complex", "casting", "blade")
+
+
+def surfaces_controllers(data: dict) -> str:
+    return _cell_table(data, [s for s in _cells(data)[0] if s in _FREEFORM_SURFACES])
+
+
+def speed_matrix(data: dict) -> str:
+    m = data["meta"]
+    jobs = f"`--jobs {m['jobs']}`" + (f", Ray {m['ray']}" if m.get("ray") else "")
+    return (f"The default matrix (`benchmarks/baseline.json`'s run): {m['n_cases']} cases in "
+            f"{m['wall_time_s']:.0f} s wall with {jobs} ({m['wall_time_s'] / m['n_cases']:.2f} s a case"
+            + (f"; {m['n_resumed']} resumed" if m.get("n_resumed") else "") + ").")
+
+
+def _sag(um: float) -> str:
+    return f"{um:.1f}" if um < 10 else f"{um:.0f}"
+
+
+def _facets(runs: dict[str, list[dict]], key: str, label: str, sag: bool) -> str:
+    """One facets table: a column per resolution but the first (the fine reference, ripple 0 by definition)."""
+    first = next(iter(runs.values()))[1:]
+    cols = [r[key] for r in first]
+    lines = [f"| {label} | " + " | ".join(f"{x:g}" for x in cols) + " |", "|---|" + "---|" * len(cols)]
+    if sag:
+        lines.append("| chord sag Δ²/(8R), R = 0.35 m (um) | " + " | ".join(_sag(r["chord_sag_um"]) for r in first)
+                     + " |")
+    for ctrl, rs in runs.items():
+        by = {r[key]: r for r in rs}
+        lines.append(f"| ripple, {ctrl} (N rms) | "
+                     + " | ".join(_n(by[x]["ripple_rms_n"] if x in by else None, ".3f") for x in cols) + " |")
+    return "\n".join(lines)
+
+
+def facets_blade(data: dict) -> str:
+    return _facets(data["blade"], "facet_mm", "blade facet (mm)", sag=True)
+
+
+def facets_casting(data: dict) -> str:
+    return _facets(data["casting"], "spacing_mm", "casting spacing (mm)", sag=False)
+
+
 #: speed.json's stages (us_per_tick), with what the table says of the first two.
 _STAGE_LABELS = {"physics_mj_step": "physics_mj_step (n_sub steps + sensor model)",
                  "physics_friction": "physics_friction (the simulator's friction model, once a tick)"}
@@ -211,6 +325,22 @@ def speed_targets(data: dict) -> str:
     return (f"The targets in this run (`targets` in `benchmarks/speed.json`): control side at most "
             f"{t['control_over_physics_max']:g}x the physics: {cop}. At least {t['rtf_500hz_min']:g}x real time "
             f"at 500 Hz: {rtf}.")
+
+
+def speed_ceiling(data: dict) -> str:
+    rs = data["results"]
+
+    def each(f: Callable[[dict], object], fmt: str, unit: str = "") -> str:
+        return ", ".join(f"{format(f(r), fmt)}{unit} at {r['control_rate']:g} Hz" for r in rs)
+
+    vs_step = each(lambda r: r["control_us"] / r["us_per_tick"]["physics_mj_step"], ".2f", "x")
+    return (f"In this run MuJoCo's own step on this model in contact (`mj_step`, physics dt "
+            f"{data['physics_dt'] * 1e3:g} ms) costs {each(lambda r: r['contact_mj_step_us'], '.1f', ' µs')}, "
+            f"{each(lambda r: r['n_sub'], 'd', ' steps a tick')}: that caps the loop at "
+            f"{each(lambda r: r['physics_ceiling_rtf'], '.0f', 'x')} with nothing else running, and "
+            f"{data['targets']['rtf_500hz_min']:g}x real time leaves "
+            f"{each(lambda r: r['budget_50x_us'], '.0f', ' µs a tick')} for everything else. The friction model "
+            f"counts as physics above; against `mj_step` alone the control side is {vs_step}.")
 
 
 def gym_speed(data: dict) -> str:
@@ -275,6 +405,27 @@ def robustness_headline(data: dict) -> str:
     return "\n".join(lines)
 
 
+def _run_meta(m: dict) -> str:
+    jobs = f"`--jobs {m['jobs']}`" + (f", Ray {m['ray']}" if m.get("ray") else "")
+    return f"{m['wall_time_s']:.0f} s wall ({m['wall_time_s'] / 60:.1f} min) with {jobs}" + (
+        " (**interrupted**)" if m.get("interrupted") else "")
+
+
+def robustness_run(data: dict) -> str:
+    m = data["meta"]
+    done = (f"{m['n_run_now']} runs run now and {m['n_resumed']} resumed ({m['n_cases']} in all)"
+            if m.get("n_resumed") else f"{m['n_cases']} runs")
+    return f"The run behind these files (`envelope.json`'s meta): {done}, {_run_meta(m)}."
+
+
+def noise_lag_run(data: dict) -> str:
+    g, m = data["grid"], data["meta"]
+    dims = " × ".join([f"{len(g['controllers'])} controllers", f"{len(g['scenarios'])} scenarios",
+                       f"{len(g['sensors'])} noise σ", f"{len(g['lags'])} lags", f"{len(g['seeds'])} seeds"])
+    done = f"{m['n_cases']} runs" + (f" ({m['n_resumed']} resumed)" if m.get("n_resumed") else "")
+    return f"The run (`benchmarks/noise-lag/envelope.json`'s meta): {done} ({dims}), {_run_meta(m)}."
+
+
 def false_triggers(data: dict) -> str:
     hold, hours = data["today"]["hold_ticks"], data["free_space_s"] / 3600
     lines = ["| sensor | threshold | filtered σ | largest free-space f_meas (margin) | false triggers / h |"
@@ -287,7 +438,8 @@ def false_triggers(data: dict) -> str:
                      f"{s['margin_sigmas']:+.1f} σ) | {t['false_triggers'] / hours:g} | {ms[0]} / {ms[1]} ms |")
     return "\n".join(lines) + (f"\n\nToday's detector: {hold}-tick hold at 1x `runner.contact_threshold(scn)`; "
                                f"{data['free_space_s'] / 3600:g} h of free space per profile ({data['episodes']} "
-                               f"episodes of {data['episode_s']:g} s), {data['wall_s']:.0f} s wall.")
+                               f"episodes of {data['episode_s']:g} s: the zeroing hold, then "
+                               f"{data['free_space_approach_s']:g} s of approach), {data['wall_s']:.0f} s wall.")
 
 
 def noise_lag_must_hold(data: dict) -> str:
@@ -316,11 +468,20 @@ TABLES: dict[str, tuple[str, str, Callable[[dict], str]]] = {
     "results-full": ("docs/results.md", "benchmarks/baseline.json", results_full),
     "speed-table": ("docs/speed.md", "benchmarks/speed.json", speed_table),
     "speed-targets": ("docs/speed.md", "benchmarks/speed.json", speed_targets),
+    "speed-ceiling": ("docs/speed.md", "benchmarks/speed.json", speed_ceiling),
+    "speed-matrix": ("docs/speed.md", "benchmarks/baseline.json", speed_matrix),
+    "world-profiles": ("docs/world-profiles.md", "benchmarks/baseline.json", world_profiles),
+    "world-profiles-summary": ("docs/world-profiles.md", "benchmarks/baseline.json", world_profiles_summary),
+    "surfaces-controllers": ("docs/surfaces.md", "benchmarks/baseline.json", surfaces_controllers),
+    "facets-blade": ("docs/surfaces.md", "benchmarks/facets.json", facets_blade),
+    "facets-casting": ("docs/surfaces.md", "benchmarks/facets.json", facets_casting),
     "gym-speed": ("docs/gym.md", "benchmarks/gym_speed.json", gym_speed),
     "ray-speed": ("docs/ray.md", "benchmarks/ray_speed.json", ray_speed),
     "robustness-headline": ("docs/robustness.md", "benchmarks/robustness/envelope.json", robustness_headline),
+    "robustness-run": ("docs/robustness.md", "benchmarks/robustness/envelope.json", robustness_run),
     "false-triggers": ("docs/robustness.md", "benchmarks/false_triggers.json", false_triggers),
     "noise-lag-must-hold": ("docs/robustness.md", "benchmarks/noise-lag/must-hold.json", noise_lag_must_hold),
+    "noise-lag-run": ("docs/robustness.md", "benchmarks/noise-lag/envelope.json", noise_lag_run),
 }
 
 

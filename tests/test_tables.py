@@ -102,7 +102,7 @@ def test_results_full_every_column():
 
 def _speed():
     def result(rate, rtf, cop):
-        return {"control_rate": rate, "rtf": rtf, "us_per_tick": {"physics_mj_step": 50.4, "sensing": 3.6},
+        return {"control_rate": rate, "rtf": rtf, "n_sub": 2, "us_per_tick": {"physics_mj_step": 50.4, "sensing": 3.6},
                 "physics_us": 60.2, "control_us": 30.0, "control_over_physics": cop, "bare_mj_step_us": 5.55,
                 "bare_rtf": 180.2, "full_over_bare": 3.04, "contact_mj_step_us": 7.01, "physics_ceiling_rtf": 140.6,
                 "budget_50x_us": 90.4, "api_us": {"total": 1.234}, "api_fraction": 0.0456}
@@ -118,6 +118,11 @@ def test_speed_table_and_targets():
     assert "| **real-time factor of the full loop** | **80x** | **56x** |" in lines
     assert "| **control side / physics** | **0.50** | **1.25** |" in lines
     assert "| **controller API's share of the tick** (issue 10: at most 5%) | **4.6%** | **4.6%** |" in lines
+    ceiling = wt.speed_ceiling(dict(_speed(), physics_dt=0.002))
+    assert "(`mj_step`, physics dt 2 ms) costs 7.0 µs at 100 Hz, 7.0 µs at 500 Hz" in ceiling
+    assert "caps the loop at 141x at 100 Hz, 141x at 500 Hz" in ceiling
+    assert "50x real time leaves 90 µs a tick at 100 Hz" in ceiling
+    assert ceiling.endswith("against `mj_step` alone the control side is 0.60x at 100 Hz, 0.60x at 500 Hz.")
     targets = wt.speed_targets(_speed())
     assert "0.50 at 100 Hz (met); 1.25 at 500 Hz (**not met**)" in targets
     assert "At least 50x real time at 500 Hz: 56x (met)." in targets
@@ -172,12 +177,14 @@ def test_false_triggers_at_todays_setting():
     setting = {"factor": 1.0, "hold": 3, "false_triggers": 4, "delay_median": 0.0301, "delay_max": 0.05}
     other = dict(setting, hold=5, false_triggers=99)
     data = {"today": {"hold_ticks": 3}, "free_space_s": 7200.0, "episodes": 100, "episode_s": 72.0, "wall_s": 12.3,
+            "free_space_approach_s": 71.5,
             "sensors": {"s1": {"threshold_today_n": 2.0, "filtered_noise_std_n": 0.25,
                                "largest_free_space_f_meas_n": 2.5, "margin_n": -0.5, "margin_sigmas": -2.0,
                                "settings": [other, setting]}}}
     lines = _lines(wt.false_triggers(data))
     assert lines[2] == "| s1 | 2.00 N | 0.250 N | 2.50 N (-0.50 N, -2.0 σ) | 2 | 30 / 50 ms |"
-    assert lines[-1].endswith("2 h of free space per profile (100 episodes of 72 s), 12 s wall.")
+    assert lines[-1].endswith("2 h of free space per profile (100 episodes of 72 s: the zeroing hold, then 71.5 s "
+                              "of approach), 12 s wall.")
 
 
 def test_noise_lag_must_hold():
@@ -190,3 +197,69 @@ def test_noise_lag_must_hold():
     assert lines[2] == "| hfpc | pass (≤ 11.0 N; lag ≤ 1.2 mm) | – |"
     assert lines[3] == ("| cfpc | pass (≤ 10.0 N; lag ≤ 1.2 mm) | 3/20 over 1.5 f_d, 1/20 lost contact "
                         "(≤ 16.0 N; lag ≤ 1.2 mm) |")
+
+
+def test_speed_matrix():
+    meta = {"n_cases": 40, "n_resumed": 0, "jobs": 3, "ray": None, "wall_time_s": 124.0}
+    assert wt.speed_matrix({"meta": meta}) == ("The default matrix (`benchmarks/baseline.json`'s run): 40 cases in "
+                                              "124 s wall with `--jobs 3` (3.10 s a case).")
+
+
+def _ur5e_baseline():
+    unstable = [{"seed": 0, "status": "unstable", "reason": "x"}, {"seed": 1, "status": "degraded", "reason": "x"}]
+    cells = dict([
+        _cell("slope-ur5e", "cfpc", n_ok=0, failed=unstable, overshoot_pct=[40.0, 50.0], peak_force_n=[None, 30.04]),
+        _cell("plane-ur5e", "cfpc", settling_time=[None, None]),
+        _cell("plane-ur5e", "hfpc", overshoot_pct=[3.0, 5.0], contact_losses=[0.0, 0.0]),
+        _cell("plane", "hfpc", overshoot_pct=[99.0, 99.0]),  # not a -ur5e scenario: not in the tables
+    ])
+    return {"version": 1, "meta": {}, "cells": cells}
+
+
+def test_world_profiles_table_and_summary():
+    lines = _lines(wt.world_profiles(_ur5e_baseline()))
+    assert lines[0].startswith("| scenario | controller | ok / seeds | overshoot true (%) | peak (N) |")
+    assert lines[2] == "| plane-ur5e | hfpc | 2/2 | 4.0 | 12.3 | 0.50 (1/2) | 0.20 | 0 |"
+    assert lines[3] == "| plane-ur5e | cfpc | 2/2 | 1.5 | 12.3 | n/a (0/2) | 0.20 | 3 |"
+    assert lines[4] == "| slope-ur5e | cfpc | **0/2** (1 unstable) | 45.0 | 30.0 | 0.50 (1/2) | 0.20 | 3 |"
+    assert len(lines) == 5
+    summary = _lines(wt.world_profiles_summary(_ur5e_baseline()))
+    assert summary == [
+        "- **hfpc**: 2/2 seeds ok; mean overshoot 4.0–4.0 % by scenario; largest peak 12.3 N (plane-ur5e); "
+        "contact losses 0.",
+        "- **cfpc**: 2/4 seeds ok; mean overshoot 1.5–45.0 % by scenario; largest peak 30.0 N (slope-ur5e); "
+        "contact losses 6; 1 unstable."]
+
+
+def test_surfaces_controllers_only_the_free_form_scenarios():
+    data = _ur5e_baseline()
+    data["cells"].update(dict([_cell("blade", "cfpc"), _cell("complex", "hfpc")]))
+    lines = _lines(wt.surfaces_controllers(data))
+    assert [ln.split(" | ")[0:2] for ln in lines[2:]] == [["| complex", "hfpc"], ["| blade", "cfpc"]]
+
+
+def test_facets_tables_leave_out_the_reference():
+    data = {"blade": {"a": [{"facet_mm": 0.5, "ripple_rms_n": 0.0, "chord_sag_um": 0.09},
+                            {"facet_mm": 2.0, "ripple_rms_n": 0.01234, "chord_sag_um": 1.43},
+                            {"facet_mm": 16.0, "ripple_rms_n": 0.3, "chord_sag_um": 91.4}],
+                      "b": [{"facet_mm": 0.5, "ripple_rms_n": 0.0, "chord_sag_um": 0.09},
+                            {"facet_mm": 2.0, "ripple_rms_n": 0.02, "chord_sag_um": 1.43}]},
+            "casting": {"a": [{"spacing_mm": 1.0, "ripple_rms_n": 0.0}, {"spacing_mm": 4.0, "ripple_rms_n": 0.1}]}}
+    assert _lines(wt.facets_blade(data)) == [
+        "| blade facet (mm) | 2 | 16 |", "|---|---|---|",
+        "| chord sag Δ²/(8R), R = 0.35 m (um) | 1.4 | 91 |",
+        "| ripple, a (N rms) | 0.012 | 0.300 |", "| ripple, b (N rms) | 0.020 | n/a |"]
+    assert _lines(wt.facets_casting(data)) == ["| casting spacing (mm) | 4 |", "|---|---|",
+                                               "| ripple, a (N rms) | 0.100 |"]
+
+
+def test_run_meta_lines():
+    meta = {"n_cases": 30, "n_run_now": 10, "n_resumed": 20, "jobs": 2, "ray": None, "wall_time_s": 90.4,
+            "interrupted": False}
+    assert wt.robustness_run({"meta": meta}) == ("The run behind these files (`envelope.json`'s meta): 10 runs run "
+                                                 "now and 20 resumed (30 in all), 90 s wall (1.5 min) with `--jobs 2`.")
+    grid = {"controllers": ["a"], "scenarios": ["s", "t"], "sensors": ["1"], "lags": [1, 2, 3], "seeds": [0, 1]}
+    meta = dict(meta, n_cases=12, n_run_now=12, n_resumed=0, jobs=1, ray="auto", interrupted=True)
+    assert wt.noise_lag_run({"grid": grid, "meta": meta}) == (
+        "The run (`benchmarks/noise-lag/envelope.json`'s meta): 12 runs (1 controllers × 2 scenarios × 1 noise σ × "
+        "3 lags × 2 seeds), 90 s wall (1.5 min) with `--jobs 1`, Ray auto (**interrupted**).")
