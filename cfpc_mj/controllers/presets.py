@@ -18,7 +18,9 @@ from typing import Any
 #: The roles a preset can have (see the module doc): `force-mode` the presets of UR's own force_mode and
 #: `real-world` the project's CFPC for a real UR's world, which the report's section "CFPC against UR's
 #: force_mode" sets beside the paper's proposed controller.
-ROLES = ("bench", "robustness", "paper-careful", "paper-proposed", "paper-naive", "force-mode", "real-world")
+#: `field` the field's force-tracking laws (controllers/field.py, the leaderboard's built-ins).
+ROLES = ("bench", "robustness", "paper-careful", "paper-proposed", "paper-naive", "force-mode", "real-world",
+         "field")
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,10 @@ def _table() -> dict[str, Preset]:
     ]
     rows += [Preset(name, fm.URForceMode, params, fm.describe, name, ("bench", "force-mode"))
              for name, params in fm.PRESETS.items()]
+    from cfpc_mj.controllers import field as fc
+
+    rows += [Preset(name, cls, params, describe, name, ("field",))
+             for name, (cls, params, describe) in fc.FIELD_PRESETS.items()]
     return {p.name: p for p in rows}
 
 
