@@ -61,6 +61,36 @@ def test_contact_too_late_for_the_traverse_is_no_contact(tmp_path):
     assert "run plane --duration 5 " in (ROOT / ".ci" / "run").read_text()
 
 
+class _DeclaresContactInTheAir:
+    """Says `contact` from the first tick (a false trigger) and then descends at 5 mm/s until it presses:
+    the path's dwell and traverse begin in free space, the tool touches only later."""
+
+    def reset(self, ctx) -> None:
+        self.dt, self.h = ctx.dt, None
+
+    def step(self, obs):
+        from cfpc_mj.api import Command
+
+        self.h = obs.h_ref if self.h is None else self.h
+        if obs.f_n < obs.f_d:
+            self.h -= 0.005 * self.dt
+        return Command.along_normal(obs, self.h, contact=True)
+
+
+def test_a_traverse_begun_before_the_tool_touched_is_not_ok():
+    from cfpc_mj.analysis.metrics import compute_metrics
+    from cfpc_mj.loop import runner
+    from cfpc_mj.scene.scenario import load_scenario
+
+    scn = load_scenario("plane")
+    scn = scn.model_copy(update={"timing": scn.timing.model_copy(update={"duration": 5.0})})
+    res = runner.run(scn, _DeclaresContactInTheAir())
+    m = compute_metrics(res.trace, res.status)
+    t_trav = res.trace.meta["t_traverse_start"]
+    assert t_trav < m.t_first_contact < 5.0  # it did touch, but after its pass had begun
+    assert m.status == "no-contact" and "touched too late: the traverse began at" in m.status_reason
+
+
 def test_bench_counts_a_no_contact_cell_failed_and_the_gate_fails_on_it(tmp_path):
     good, typo = _plane(tmp_path, "good", 20000.0), _plane(tmp_path, "typo", 20.0)
     base = bench.bench([Case(str(good), "constant", "cfpc", 0, 5.0)], tmp_path / "b-good", jobs=1)

@@ -22,7 +22,8 @@ Status: a run that completed ('ok' from the loop) is
 - else `no-contact` when it never did the task: its force (true, else measured) never rose over the
   contact level CONTACT_ON_N (1 N), or the path's traverse never began (no contact detected, or
   detected too late for the dwell to end before the run's end: trace.meta 't_traverse_start' NaN,
-  missing or after the last tick; a degraded run's reason says so too).
+  missing or after the last tick; a degraded run's reason says so too), or it began before the tool
+  touched (a contact declared in free space: the dwell and the pass began in the air).
 A benchmark must never call such a run ok (bench, the gate, the report and the robustness maps count
 it failed; a no-contact run's metrics are not used). `status_reason` says why.
 """
@@ -128,6 +129,10 @@ def no_contact_reason(m: Metrics, trace: Trace) -> str:
                 f"(run ended at t = {t_last:.3f} s)")
     t_det, t_trav = _meta_time(trace, "t_contact_detected"), _meta_time(trace, "t_traverse_start")
     if np.isfinite(t_trav) and t_trav <= t_last:
+        if m.t_first_contact > t_trav:  # a contact declared in the air: the dwell and the pass began off the part
+            return (f"touched too late: the traverse began at t = {t_trav:.3f} s, before the {src} first rose "
+                    f"over {CONTACT_ON_N:g} N at t = {m.t_first_contact:.3f} s (contact was declared in free "
+                    "space)")
         return ""
     if not np.isfinite(t_det):
         return (f"no contact detected: the {src} rose over {CONTACT_ON_N:g} N at t = {m.t_first_contact:.3f} s "
