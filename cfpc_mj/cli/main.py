@@ -18,6 +18,7 @@ from rich.table import Table
 
 from cfpc_mj.analysis.metrics import Metrics, compute_metrics
 from cfpc_mj.api import ControllerError
+from cfpc_mj.cli.identify import register as _register_identify
 from cfpc_mj.cli.rtde import register as _register_rtde_commands
 from cfpc_mj.cli.validate import register as _register_validate
 from cfpc_mj.experiments.bench import (
@@ -29,7 +30,7 @@ from cfpc_mj.experiments.bench import (
     compare_main,
     sweep_main,
 )
-from cfpc_mj.scene.scenario import ScenarioError, builtin_names, load_scenario
+from cfpc_mj.scene.scenario import ScenarioError, apply_world, builtin_names, load_scenario
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Benchmark CFPC vs HFPC force control on a simulated UR5e grinding cell.")
@@ -226,6 +227,8 @@ def run(
     backend_kind: str = typer.Option("sim", "--backend", help="sim | rtde (a real UR, or `cfpc-bench emulate`)"),
     host: str | None = typer.Option(None, help="robot address for --backend rtde"),
     dry_run: bool = typer.Option(False, "--dry-run", help="rtde: connect and stream state, never move"),
+    world: Path | None = typer.Option(None, "--world", help="world file (cfpc-bench identify's world.yaml): its "
+                                                          "robot, sensor and part stiffness replace the scenario's"),
 ) -> None:
     """Run one scenario with one controller; print metrics; write metrics.json and the trace.
 
@@ -236,6 +239,8 @@ def run(
 
     try:
         scn = load_scenario(scenario)
+        if world is not None:
+            scn = apply_world(scn, world)
     except ScenarioError as exc:
         _fail(str(exc))
     if seed is not None and seed < 0:
@@ -581,6 +586,7 @@ def report(
 
 _register_rtde_commands(app)
 _register_validate(app)
+_register_identify(app)
 
 
 def main() -> None:

@@ -71,6 +71,8 @@ def emulate(
     spike_after: float | None = typer.Option(None, help="fault: add a force spike at this time"),
     spike_force: float = typer.Option(300.0, help="size of the spike (N)"),
     silent: bool = typer.Option(False, help="fault: accept connections and never answer"),
+    world: Path | None = typer.Option(None, help="a hidden world file (robot, sensor, part stiffness) for the "
+                                                 "simulated cell, e.g. to test `cfpc-bench identify`"),
 ) -> None:
     """Serve a simulated UR on RTDE/dashboard/script ports (30004/29999/30003) for `run --backend rtde`."""
     from cfpc_mj.emulator.server import EmulatorConfig, Faults, serve
@@ -88,13 +90,19 @@ def emulate(
             _fail(f"{name} must be a finite number {low} (s; N for --spike-force), got {val}")
     if scenario.endswith((".yaml", ".yml")) or "/" in scenario:
         pass  # a path: load_scenario below names it if it is wrong
-    from cfpc_mj.scene.scenario import ScenarioError, load_scenario
+    from cfpc_mj.scene.scenario import ScenarioError, apply_world, load_scenario
 
     try:
-        load_scenario(scenario)
+        scn = load_scenario(scenario)
     except ScenarioError as exc:
         _fail(f"--scenario: {exc}")
+    if world is not None:
+        try:
+            apply_world(scn, world)
+        except ScenarioError as exc:
+            _fail(f"--world: {exc}")
     cfg = EmulatorConfig(host=host, version=parsed, scenario=scenario, lifetime=lifetime,
+                         world=str(world) if world is not None else None,
                          faults=Faults(drop_after=drop_after, late_after=late_after, late_gap=late_gap,
                                        spike_after=spike_after, spike_force=spike_force, silent=silent))
     try:

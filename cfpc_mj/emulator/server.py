@@ -16,7 +16,10 @@ What is emulated, and the seam where it stops (see README "RTDE emulator"):
   zeroFtSensor (8), stopScript (255), clear (0), and UR's force mode: forceMode (6, real-time),
   forceModeStop (7), forceModeSetDamping (20), forceModeSetGainScaling (21). Every other command code
   is acknowledged as done without doing anything, so a client never sits in its 300 s wait.
-- servoJ's lookahead and gain are not modelled: the target goes straight to the arm's joint PD servos.
+- servoJ's lookahead and gain are not modelled: the target goes through the scenario's (or `--world`'s) servo
+  model of SimBackend (`robot:`; the shipped scenarios: none, straight to the arm's joint PD servos).
+- `--world FILE` (a world file, cfpc_mj.scene.scenario.load_world): the simulated cell runs in that world's
+  `robot:`, `sensor:` and part stiffness instead of the scenario's: a hidden world for `cfpc-bench identify`.
 - Force mode runs on the simulated control box of the arm's SimBackend (cfpc_mj.backends.control_box,
   the same model as `--backend sim`): command 6 reads the registers as ur_rtde 1.6.5's script lays them
   out (int 1 type, int 2-7 selection, float 0-5 task frame, 6-11 wrench, 12-17 limits, after the
@@ -145,15 +148,17 @@ class RobotModel(Protocol):
 class SimArm:
     """RobotModel on the project's SimBackend (MuJoCo cell of a scenario)."""
 
-    def __init__(self, scenario_name: str = "plane", seed: int = 0) -> None:
+    def __init__(self, scenario_name: str = "plane", seed: int = 0, world: str | None = None) -> None:
         import mujoco
 
         from cfpc_mj.backends.sim import SimBackend
         from cfpc_mj.scene import model as scene_model
-        from cfpc_mj.scene.scenario import load_scenario
+        from cfpc_mj.scene.scenario import apply_world, load_scenario
 
         self._mujoco = mujoco
         self.scenario = load_scenario(scenario_name)
+        if world is not None:  # a hidden world: its robot (servo model), sensor and part stiffness
+            self.scenario = apply_world(self.scenario, world)
         self.sim = SimBackend(self.scenario, seed=seed)
         self.dt = self.sim.control_dt
         pre = scene_model.ROBOT_PREFIX
@@ -247,11 +252,14 @@ class EmulatorConfig:
     """host: loopback address to bind (127.x.y.z only). version: controller version reported by `v`
     (5.15 -> e-Series, 500 Hz default; 3.x -> CB3, 125 Hz). q0: start joint angles (rad).
     lifetime: exit after this many s (None: run until SIGTERM/SIGINT) so a stuck test cannot leak it.
-    log_recipes: echo every recipe a client sets up (`RECIPE O|I id freq names`)."""
+    log_recipes: echo every recipe a client sets up (`RECIPE O|I id freq names`).
+    world: a world file (cfpc_mj.scene.scenario.load_world: `robot:`, `sensor:`, `surface:` k_e) the
+    simulated arm runs in instead of the scenario's own (`--world`: a hidden world for `identify`)."""
 
     host: str = "127.0.0.1"
     version: tuple[int, int, int, int] = (5, 15, 0, 11)
     scenario: str = "plane"
+    world: str | None = None
     q0: tuple[float, ...] | None = None
     serial: str = "20235500001"
     lifetime: float | None = None
@@ -553,7 +561,7 @@ class Emulator:
             raise ValueError(f"controller version {cfg.version} is neither a CB3 3.4+ nor an e-Series 5.x")
         self.cfg = cfg
         if arm is None:
-            arm = SimArm(cfg.scenario)
+            arm = SimArm(cfg.scenario, world=cfg.world)
         q0 = np.asarray(cfg.q0, dtype=float) if cfg.q0 is not None else default_q0(arm)
         arm.reset(q0)
         arm.set_target(q0)
@@ -840,6 +848,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="cfpc-emulate", description=__doc__.splitlines()[0])
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--scenario", default="plane")
+    ap.add_argument("--world", default=None, help="world file (robot/sensor/surface k_e) to emulate instead of "
+                                                  "the scenario's own: a hidden world for `cfpc-bench identify`")
     ap.add_argument("--version", default="5.15.0.11", help="controller version, e.g. 5.15.0.11 or 3.15.8.0")
     ap.add_argument("--lifetime", type=float, default=None, help="exit after this many s")
     ap.add_argument("--drop-after", default=None)
@@ -856,7 +866,16 @@ def main(argv: list[str] | None = None) -> int:
                     spike_after=_opt(a.spike_after), spike_force=a.spike_force, silent=a.silent,
                     stall_setup=a.stall_setup)
     cfg = EmulatorConfig(host=a.host, version=tuple(parts[:4]), scenario=a.scenario,  # type: ignore[arg-type]
-                         lifetime=a.lifetime, log_recipes=a.log_recipes, faults=faults)
+                         world=a.world, lifetime=a.lifetime, log_recipes=a.log_recipes, faults=faults)
+    if cfg.world is not None:  # a bad world file: one line, exit 2, before anything listens
+        from cfpc_mj.scene.scenario import ScenarioError, apply_world, load_scenario
+
+        try:
+            apply_world(load_scenario(cfg.scenario), cfg.world)
+        except ScenarioError as exc:
+            print(f"ERROR {exc}")
+            sys.stdout.flush()
+            return 2
     return serve(cfg)
 
 

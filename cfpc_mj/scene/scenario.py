@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, model_validator
 
 from cfpc_mj.errors import CfpcError
 from cfpc_mj.resources import scenarios_dir
@@ -130,9 +130,78 @@ SENSOR_PROFILES: dict[str, dict[str, Any]] = {
 SENSOR_PROFILE_NAMES = tuple(SENSOR_PROFILES)
 
 
-def _merge_profile(data: Any, profiles: dict[str, dict[str, Any]]) -> Any:
+#: The sections a world file (`cfpc-bench identify`'s world.yaml, `emulate --world`) may hold: `robot:` and
+#: `sensor:` (whole profiles, as a scenario's sections), `surface:` (only the part's stiffness and damping).
+WORLD_SECTIONS = ("robot", "sensor", "surface")
+WORLD_SURFACE_FIELDS = ("k_e", "damping")
+
+
+def _is_world_path(name: object) -> bool:
+    return isinstance(name, str) and name.endswith((".yaml", ".yml"))
+
+
+def load_world(path: str | Path, base_dir: str | Path | None = None) -> dict[str, dict[str, Any]]:
+    """A world file: a mapping with a `robot:` and/or `sensor:` section (each a profile as in a
+    scenario) and optionally `surface:` with k_e / damping; other top-level keys (e.g. `identified:`,
+    what identify measured) are kept but not used. A relative path is taken from `base_dir` (the
+    scenario's folder) if given and the file is there, else from the working directory.
+    Raises ScenarioError (one line) when the file is missing or is not a world profile."""
+    p = Path(path)
+    if not p.is_absolute() and base_dir is not None and (Path(base_dir) / p).is_file():
+        p = Path(base_dir) / p
+    if not p.is_file():
+        raise ScenarioError(f"world file not found: {p}")
+    try:
+        raw = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ScenarioError(f"{p} is not a readable YAML world file: {' '.join(str(exc).split())}") from None
+    if not isinstance(raw, dict) or not any(isinstance(raw.get(k), dict) for k in ("robot", "sensor")):
+        raise ScenarioError(f"{p} is not a world profile: it needs a `robot:` and/or `sensor:` section "
+                            "(as `cfpc-bench identify` writes in world.yaml)")
+    for k in WORLD_SECTIONS:
+        if k in raw and not isinstance(raw[k], dict):
+            raise ScenarioError(f"{p}: `{k}:` must be a mapping of fields")
+    bad = set(raw.get("surface") or {}) - set(WORLD_SURFACE_FIELDS)
+    if bad:
+        raise ScenarioError(f"{p}: `surface:` of a world file may set only {', '.join(WORLD_SURFACE_FIELDS)}, "
+                            f"got {sorted(bad)}")
+    for k in ("robot", "sensor"):  # a profile file naming another profile file: not followed
+        if isinstance(raw.get(k), dict) and _is_world_path(raw[k].get("profile")):
+            raise ScenarioError(f"{p}: `{k}.profile` must name a built-in profile, not another file")
+    return raw
+
+
+def apply_world(scn: Scenario, path: str | Path) -> Scenario:
+    """The scenario in the world of a world file (`run --world FILE`): its `robot:` and `sensor:`
+    sections replace the scenario's, its `surface:` k_e / damping override the scenario's surface.
+    Raises ScenarioError (one line) when the file is not a world profile or does not fit the scenario."""
+    world = load_world(path)
+    d = scn.model_dump()
+    for k in ("robot", "sensor"):
+        if isinstance(world.get(k), dict):
+            d[k] = dict(world[k])
+    if world.get("surface"):
+        d["surface"] = {**d["surface"], **world["surface"]}
+    try:
+        return Scenario.model_validate(d)
+    except ValidationError as exc:
+        raise ScenarioError(_format_error(Path(path), exc).replace("invalid scenario", "world file", 1)) from None
+
+
+def _merge_profile(data: Any, profiles: dict[str, dict[str, Any]], section: str | None = None,
+                   info: ValidationInfo | None = None) -> Any:
     """Before validation: the named profile's figures, then the fields given explicitly over them.
-    An unknown profile name is left for the field's Literal check (its error lists the allowed names)."""
+    An unknown profile name is left for the field's Literal check (its error lists the allowed names).
+    A profile that is a path to a world file (`profile: my-cell/world.yaml`) takes that file's `section`
+    (robot or sensor; relative to the scenario's folder, else the working directory)."""
+    if isinstance(data, dict) and section is not None and _is_world_path(data.get("profile")):
+        base_dir = (info.context or {}).get("base_dir") if info is not None else None
+        world = load_world(data["profile"], base_dir)
+        sec = world.get(section)
+        if not isinstance(sec, dict):
+            raise ScenarioError(f"world file {data['profile']} has no `{section}:` section")
+        rest = {k: v for k, v in data.items() if k != "profile"}
+        return {**_merge_profile(dict(sec), profiles), **rest}
     if isinstance(data, dict) and data.get("profile") in profiles:
         return {**profiles[data["profile"]], **data}
     return data
@@ -164,8 +233,8 @@ class SensorCfg(_Strict):
 
     @model_validator(mode="before")
     @classmethod
-    def _profile(cls, data: Any) -> Any:
-        return _merge_profile(data, SENSOR_PROFILES)
+    def _profile(cls, data: Any, info: ValidationInfo) -> Any:
+        return _merge_profile(data, SENSOR_PROFILES, "sensor", info)
 
     def noise_std(self) -> tuple[float, float]:
         """Effective noise of the reading (force N, torque N m): the std of the sensor's output at
@@ -263,8 +332,8 @@ class RobotCfg(_Strict):
 
     @model_validator(mode="before")
     @classmethod
-    def _profile(cls, data: Any) -> Any:
-        return _merge_profile(data, ROBOT_PROFILES)
+    def _profile(cls, data: Any, info: ValidationInfo) -> Any:
+        return _merge_profile(data, ROBOT_PROFILES, "robot", info)
 
     @property
     def delay_s(self) -> float:
