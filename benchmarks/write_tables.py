@@ -459,7 +459,52 @@ def noise_lag_must_hold(data: dict) -> str:
     return "\n".join(lines)
 
 
+def leaderboard_tables(data: dict) -> str:
+    """The committed leaderboard's tables, as `cfpc-bench leaderboard` writes leaderboard.md."""
+    from cfpc_mj.experiments.leaderboard import markdown
+
+    return markdown(data).rstrip("\n")
+
+
+def leaderboard_summary(data: dict) -> str:
+    """README's "who wins where": per world who ranks first and on what, how many the data cannot separate
+    from it on failures, the spread of failure rates, and what is not ranked."""
+    def pct(iv: dict) -> str:
+        return "n/a" if iv["mean"] is None else f"{iv['mean'] * 100:.0f} %"
+
+    lines = []
+    for w, t in data["worlds"].items():
+        rows = t["rows"]
+        top = [r for r in rows if r["rank"] == 1]
+        names = ", ".join(f"**{r['controller']}**" for r in top)
+        fails = [r["failure_rate"]["mean"] for r in rows if r["failure_rate"]["mean"] is not None]
+        # the others whose failure-rate interval overlaps a leader's: the marginal rates do not order them
+        overlap = [r["controller"] for r in rows if r not in top and r["failure_rate"]["lo"] is not None
+                   and any(t0["failure_rate"]["hi"] is not None
+                           and r["failure_rate"]["lo"] <= t0["failure_rate"]["hi"] for t0 in top)]
+        causes: dict[str, int] = {}
+        for c in t["cells"]:
+            if c["failed"]:
+                causes[c["cause"] or c["status"]] = causes.get(c["cause"] or c["status"], 0) + 1
+        n_failed = sum(causes.values())
+        cause, n_cause = max(causes.items(), key=lambda kv: kv[1]) if causes else ("none", 0)
+        lead = top[0]
+        lines.append(
+            f"- **{w}** ({len(data['protocol']['test_split']['scenarios'][w])} scenarios x "
+            f"{len(data['protocol']['test_split']['seeds'])} seeds, {len(rows)} controllers): rank 1 {names}: "
+            f"{pct(lead['failure_rate'])} of its runs failed, overshoot {_n(lead['overshoot_pct']['mean'], '.2f')} %, "
+            f"RMSE {_n(lead['rmse']['mean'], '.2f')} N. Failure rates range {min(fails) * 100:.0f}-"
+            f"{max(fails) * 100:.0f} %; most failed runs fail on {cause} ({n_cause} of {n_failed}). The "
+            f"failure-rate intervals of {len(overlap)} others overlap the leader's: the ranks compare paired "
+            "differences on the same runs, and tie what those do not separate.")
+    if data.get("refused"):
+        lines.append("- Not ranked: " + "; ".join(f"{k} ({v})" for k, v in data["refused"].items()) + ".")
+    return "\n".join(lines)
+
+
 TABLES: dict[str, tuple[str, str, Callable[[dict], str]]] = {
+    "leaderboard-tables": ("docs/leaderboard.md", "benchmarks/leaderboard/leaderboard.json", leaderboard_tables),
+    "leaderboard-summary": ("README.md", "benchmarks/leaderboard/leaderboard.json", leaderboard_summary),
     "force-mode-validation": ("docs/ur-force-mode.md", "benchmarks/force_mode_fit.json", force_mode_validation),
     "force-mode-tuning": ("docs/ur-force-mode.md", "benchmarks/ur_force_mode_tuning.json", force_mode_tuning),
     "force-mode-predictions": ("docs/ur-force-mode.md", "benchmarks/force_mode_predictions.json",

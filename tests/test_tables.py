@@ -263,3 +263,21 @@ def test_run_meta_lines():
     assert wt.noise_lag_run({"grid": grid, "meta": meta}) == (
         "The run (`benchmarks/noise-lag/envelope.json`'s meta): 12 runs (1 controllers × 2 scenarios × 1 noise σ × "
         "3 lags × 2 seeds), 90 s wall (1.5 min) with `--jobs 1`, Ray auto (**interrupted**).")
+
+
+def test_leaderboard_summary_names_the_leader_its_failures_and_the_overlaps():
+    iv = lambda m, lo, hi: {"mean": m, "lo": lo, "hi": hi}  # noqa: E731
+    rows = [{"controller": "a", "rank": 1, "beaten_by": [], "failure_rate": iv(0.1, 0.0, 0.3),
+             "overshoot_pct": iv(0.5, 0.4, 0.6), "rmse": iv(0.2, 0.1, 0.3)},
+            {"controller": "b", "rank": 2, "beaten_by": ["a"], "failure_rate": iv(0.2, 0.1, 0.4),
+             "overshoot_pct": iv(0.9, 0.8, 1.0), "rmse": iv(0.3, 0.2, 0.4)},
+            {"controller": "c", "rank": 3, "beaten_by": ["a", "b"], "failure_rate": iv(1.0, 1.0, 1.0),
+             "overshoot_pct": iv(9.0, 8.0, 10.0), "rmse": iv(3.0, 2.0, 4.0)}]
+    cells = [{"failed": True, "cause": "peak", "status": "degraded"}] * 3 + \
+        [{"failed": True, "cause": "overshoot", "status": "ok"}]
+    data = {"worlds": {"w": {"rows": rows, "cells": cells}}, "refused": {"x": "tuned on the test split"},
+            "protocol": {"test_split": {"scenarios": {"w": ["s1", "s2"]}, "seeds": [0, 1, 2]}}}
+    text = wt.leaderboard_summary(data)
+    assert "**w** (2 scenarios x 3 seeds, 3 controllers): rank 1 **a**: 10 % of its runs failed" in text
+    assert "overshoot 0.50 %" in text and "range 10-100 %" in text and "on peak (3 of 4)" in text
+    assert "intervals of 1 others overlap" in text and "Not ranked: x (tuned on the test split)" in text

@@ -19,6 +19,7 @@ from rich.table import Table
 from cfpc_mj.analysis.metrics import Metrics, compute_metrics
 from cfpc_mj.api import ControllerError
 from cfpc_mj.cli.identify import register as _register_identify
+from cfpc_mj.cli.leaderboard import register as _register_leaderboard
 from cfpc_mj.cli.rtde import register as _register_rtde_commands
 from cfpc_mj.cli.validate import register as _register_validate
 from cfpc_mj.experiments.bench import (
@@ -587,6 +588,7 @@ def report(
 _register_rtde_commands(app)
 _register_validate(app)
 _register_identify(app)
+_register_leaderboard(app)
 
 
 def main() -> None:

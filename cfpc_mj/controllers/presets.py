@@ -18,16 +18,18 @@ from typing import Any
 #: The roles a preset can have (see the module doc): `force-mode` the presets of UR's own force_mode and
 #: `real-world` the project's CFPC for a real UR's world, which the report's section "CFPC against UR's
 #: force_mode" sets beside the paper's proposed controller.
-#: `field` the field's force-tracking laws (controllers/field.py, the leaderboard's built-ins).
+#: `field` the field's force-tracking laws (controllers/field.py); `learned` a trained policy
+#: (controllers/learned.py); `leaderboard` the leaderboard's built-ins.
 ROLES = ("bench", "robustness", "paper-careful", "paper-proposed", "paper-naive", "force-mode", "real-world",
-         "field")
+         "field", "learned", "leaderboard")
 
 
 @dataclass(frozen=True)
 class Preset:
     """One built-in controller. factory: its class (built as factory(params)); params: its parameter
     dataclass instance; describe: the one-line description from the parameters; label: its name in
-    tables and plots; roles: of ROLES."""
+    tables and plots; roles: of ROLES; tuned_on: every scenario its parameters were chosen or tuned on
+    (the leaderboard refuses a controller tuned on its test split); tuning: how they were chosen."""
 
     name: str
     factory: Callable[..., Any]
@@ -35,6 +37,8 @@ class Preset:
     describe: Callable[[Any], str]
     label: str
     roles: tuple[str, ...] = ()
+    tuned_on: tuple[str, ...] = ()
+    tuning: str = ""
 
     @property
     def description(self) -> str:
@@ -73,20 +77,36 @@ def _table() -> dict[str, Preset]:
     from cfpc_mj.controllers import ur_force_mode as fm
 
     C = fp.ForcePositionController
+    paper = "the paper's impedance (m, b, k) with beta checked against eq. 33 on the idealised plane"
     rows = [
         Preset("hfpc", C, fp.HFPC, _describe_hfpc, "HFPC (careful: bumpless, debounced)",
-               ("bench", "robustness", "paper-careful")),
-        Preset("cfpc", C, fp.CFPC, _describe_cfpc, "CFPC", ("bench", "robustness", "paper-proposed")),
-        Preset("cfpc-robust", C, fp.CFPC_ROBUST, _describe_cfpc_robust, "cfpc-robust", ("bench", "real-world")),
+               ("bench", "robustness", "paper-careful", "leaderboard"), ("plane",), paper),
+        Preset("cfpc", C, fp.CFPC, _describe_cfpc, "CFPC", ("bench", "robustness", "paper-proposed", "leaderboard"),
+               ("plane",), paper),
+        # made for a real UR5e's world by measuring on its scenarios (force_position.py's CFPC_ROBUST note)
+        Preset("cfpc-robust", C, fp.CFPC_ROBUST, _describe_cfpc_robust, "cfpc-robust",
+               ("bench", "real-world", "leaderboard"), ("plane", "plane-ur5e", "slope-ur5e", "stepped-ur5e"),
+               "debounce, guard, feed and slope settings measured on the UR5e-world plane, slope and step "
+               "(and the noise x lag grid)"),
         Preset("hfpc-naive", C, fp.HFPC_NAIVE, _describe_hfpc_naive, "HFPC-naive (baseline: force law from t = 0)",
-               ("paper-naive",)),
+               ("paper-naive",), ("plane",), paper),
+        Preset("ur-force-mode", fm.URForceMode, fm.PRESETS["ur-force-mode"], fm.describe, "ur-force-mode",
+               ("bench", "force-mode", "leaderboard"), (), "not tuned: ur_rtde's start-up settings, as shipped"),
+        Preset("ur-force-mode-tuned", fm.URForceMode, fm.PRESETS["ur-force-mode-tuned"], fm.describe,
+               "ur-force-mode-tuned", ("bench", "force-mode", "leaderboard"), ("plane",),
+               "grid of 36 settings on the idealised plane, seeds 0-2 (benchmarks/tune_ur_force_mode.py)"),
     ]
-    rows += [Preset(name, fm.URForceMode, params, fm.describe, name, ("bench", "force-mode"))
-             for name, params in fm.PRESETS.items()]
     from cfpc_mj.controllers import field as fc
 
-    rows += [Preset(name, cls, params, describe, name, ("field",))
+    rows += [Preset(name, cls, params, describe, name, ("field", "leaderboard"), ("plane",),
+                    "grid on the idealised plane, seed 0 (docs/field-controllers.md)")
              for name, (cls, params, describe) in fc.FIELD_PRESETS.items()]
+    from cfpc_mj.controllers import learned as lc
+
+    rows += [Preset(name, cls, params, describe, name, ("learned", "leaderboard"), ("plane",),
+                    "PPO residual over cfpc on the idealised plane, seeds 100-203 "
+                    "(benchmarks/train_residual_policy.py; its record: controllers/policies/residual_ppo.json)")
+             for name, (cls, params, describe) in lc.LEARNED_PRESETS.items()]
     return {p.name: p for p in rows}
 
 

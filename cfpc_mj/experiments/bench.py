@@ -434,7 +434,7 @@ def bench(cases: Sequence[Case], out: Path, jobs: int = 2, ray: str | None = Non
     wall = time.perf_counter() - t0
     results = _in_order(kept + new, cases)
     meta = {**base, "wall_time_s": round(wall, 2), "n_failed": sum(r.status != "ok" for r in results),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git": _git_rev()}
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git": git_rev()}
     return write_outputs(results, out, meta)
 
 
@@ -457,7 +457,7 @@ def load_results(path: Path) -> list[CaseResult]:
     return [_result_from_record(r) for r in read_records(Path(path))]
 
 
-def _git_rev() -> str | None:
+def git_rev() -> str | None:
     """HEAD of the source tree (with '+dirty' when it has changes), for provenance; None outside git."""
     import subprocess
 
