@@ -190,7 +190,7 @@ def test_slope_learning_follows_the_unknown_step_edge_and_stays_flat_on_the_plat
     assert np.max(tr["slope"]) <= 0.4
     m1, m0 = compute_metrics(tr, with_slope.status), compute_metrics(without.trace, without.status)
     assert m1.peak_force_n < m0.peak_force_n - 1.0
-    assert m1.contact_losses == 0 and np.all(without.trace["slope"] == 0.0)
+    assert m1.contact_losses == 0 and "slope" not in without.trace.data  # off: no channel for it
 
 
 def test_tilt_cue_slows_the_feed_at_the_edge_before_the_normal_force_has_grown():

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from cfpc_mj.api import ControllerError
+from cfpc_mj.cli.report import report_main
 from cfpc_mj.experiments.bench import DEFAULT_CONTROLLERS, Case, run_case
 from cfpc_mj.experiments.report import (
     Plan,
@@ -16,7 +17,6 @@ from cfpc_mj.experiments.report import (
     candidate_surfaces,
     make_report,
     plan_cases,
-    report_main,
 )
 
 EXAMPLE = str(Path(__file__).resolve().parents[1] / "examples" / "admittance.py") + ":Admittance"

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from cfpc_mj.cli.robustness import robustness_main
 from cfpc_mj.experiments.case import run_case
 from cfpc_mj.experiments.robustness import (
     CAUSES,
@@ -20,7 +21,6 @@ from cfpc_mj.experiments.robustness import (
     check_grid,
     classify,
     map_path,
-    robustness_main,
     run_grid,
     write_maps,
 )

@@ -18,19 +18,12 @@ from rich.table import Table
 
 from cfpc_mj.analysis.metrics import Metrics, compute_metrics
 from cfpc_mj.api import ControllerError
+from cfpc_mj.cli.bench import bench_main, compare_main, sweep_main
 from cfpc_mj.cli.identify import register as _register_identify
 from cfpc_mj.cli.leaderboard import register as _register_leaderboard
 from cfpc_mj.cli.rtde import register as _register_rtde_commands
 from cfpc_mj.cli.validate import register as _register_validate
-from cfpc_mj.experiments.bench import (
-    DEFAULT_CONTROLLERS,
-    DEFAULT_PROFILES,
-    DEFAULT_SURFACES,
-    SCENARIO_PARAMS,
-    bench_main,
-    compare_main,
-    sweep_main,
-)
+from cfpc_mj.experiments.bench import DEFAULT_CONTROLLERS, DEFAULT_PROFILES, DEFAULT_SURFACES, SCENARIO_PARAMS
 from cfpc_mj.scene.scenario import ScenarioError, apply_world, builtin_names, load_scenario
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -536,7 +529,6 @@ def robustness(
         DEFAULT_SURFACES,
         Episode,
         Grid,
-        robustness_main,
     )
 
     def pick(given, default):
@@ -555,6 +547,8 @@ def robustness(
                 episode=Episode(start_height=start_height, dwell=dwell, traverse_length=traverse,
                                 early_stop=not no_early_stop))
     out = _out_dir(out)
+    from cfpc_mj.cli.robustness import robustness_main
+
     raise typer.Exit(robustness_main(grid, out, jobs, ray, resume, axes))
 
 
@@ -573,8 +567,8 @@ def report(
     """Reproduce the paper's evaluation: Markdown report with PNG figures and a claims table (and, with
     --controller, a "candidate against the baselines" section per candidate)."""
     from cfpc_mj.api import ControllerError
+    from cfpc_mj.cli.report import report_main
     from cfpc_mj.controllers.registry import resolve
-    from cfpc_mj.experiments.report import report_main
 
     for spec in controller or ():  # a bad candidate is refused before anything is created or run
         try:

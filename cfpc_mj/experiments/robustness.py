@@ -545,11 +545,11 @@ def envelope_markdown(env: dict[str, Any], grid: Grid, meta: dict[str, Any]) -> 
              "## Failure rate per grid value", "",
              "| dimension | value | " + " | ".join(f"{lab} (n)" for lab in labs) + " |",
              "|---|---|" + "---|" * len(labs)]
-    lines.append("| all | all | " + " | ".join(_rate(env[lab]["all"]) for lab in labs) + " |")
+    lines.append("| all | all | " + " | ".join(rate_cell(env[lab]["all"]) for lab in labs) + " |")
     for d, vals in grid.dims().items():
         for v in vals:
             vl = _dim_label(d, v)
-            lines.append(f"| {d} | {vl} | " + " | ".join(_rate(env[lab]["by"][d][vl]) for lab in labs) + " |")
+            lines.append(f"| {d} | {vl} | " + " | ".join(rate_cell(env[lab]["by"][d][vl]) for lab in labs) + " |")
     for lab in labs:
         lines += ["", f"## {lab}: causes (first failure of each run)", "",
                   "| dimension | value | runs | failed | rate | " + " | ".join(CAUSES) + " |",
@@ -563,7 +563,7 @@ def envelope_markdown(env: dict[str, Any], grid: Grid, meta: dict[str, Any]) -> 
     return "\n".join(lines) + "\n"
 
 
-def _rate(t: dict[str, Any]) -> str:
+def rate_cell(t: dict[str, Any]) -> str:
     return "n/a" if t["rate"] is None else f"{100 * t['rate']:.1f} % ({t['n']})"
 
 
@@ -632,11 +632,9 @@ def write_maps(records: Sequence[dict[str, Any]], grid: Grid, out: Path,
     return env
 
 
-__all__ = ["CAUSES", "DIMENSIONS", "Episode", "FailureWatch", "Grid", "GridError", "RobustCase", "RobustResult",
-           "build_robust_scenario", "check_grid", "classify", "run_grid", "write_maps"]
 
 
-# -- CLI entry point (wired into the typer app by cli.py) --------------------------------------------
+# -- the --axes option -------------------------------------------------------------------------------
 def parse_axes(items: Sequence[str] | None) -> list[tuple[str, str]]:
     """--axes values 'X,Y' (columns X, rows Y) as pairs; GridError for a malformed one."""
     if not items:
@@ -650,67 +648,6 @@ def parse_axes(items: Sequence[str] | None) -> list[tuple[str, str]]:
     return out
 
 
-def robustness_main(grid: Grid, out: str | Path = "runs/robustness", jobs: int = 2, ray: str | None = None,
-                    resume: bool = False, axes: Sequence[str] | None = None) -> int:
-    """The robustness maps into `out`, holding the folder while it runs (see `_robustness_main`): a second
-    command into a folder a live one holds exits 2 naming the holder; a dead holder's lock is taken."""
-    from cfpc_mj.experiments.bench import print_error
-    from cfpc_mj.outputs import OutputError, hold_out_dir
-
-    try:
-        lock = hold_out_dir(out)
-    except OutputError as exc:
-        return print_error(str(exc))
-    try:
-        return _robustness_main(grid=grid, out=out, jobs=jobs, ray=ray, resume=resume, axes=axes)
-    finally:
-        lock.release()
-
-
-def _robustness_main(grid: Grid, out: str | Path = "runs/robustness", jobs: int = 2, ray: str | None = None,
-                    resume: bool = False, axes: Sequence[str] | None = None) -> int:
-    """`cfpc-bench robustness`: check the grid, run it with a progress bar, write the maps. Exit code:
-    0 when the grid completed (failures are what it measures), 2 for bad input (one line), 130 on
-    Ctrl-C or SIGTERM (results.jsonl and the envelope of the finished cases are kept)."""
-    from cfpc_mj.api import ControllerError
-    from cfpc_mj.experiments.bench import RayUnavailable, print_error, progress_run, require_ray
-    from cfpc_mj.scene.scenario import ScenarioError
-
-    out = Path(out)
-    if jobs < 1:
-        return print_error(f"--jobs must be >= 1, got {jobs}")
-    try:
-        pairs = parse_axes(axes)
-        require_ray(ray)
-        check_grid(grid, pairs)
-    except (GridError, RayUnavailable, ScenarioError, ControllerError, ValueError) as exc:
-        return print_error(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
-    from cfpc_mj.experiments.bench import console
-
-    con = console()
-    cases = grid.cases()
-    if resume:
-        done = {r["key"] for r in read_records(out / "results.jsonl")}
-        cases = [c for c in cases if c.key not in done]
-        con.print(f"resume: {grid.size - len(cases)} of {grid.size} runs already in {out / 'results.jsonl'}")
-    t0 = time.perf_counter()
-    from cfpc_mj.experiments.pool import interrupt_on_sigterm
-
-    try:
-        with interrupt_on_sigterm():
-            env = progress_run(cases, lambda cb: run_grid(grid, out, jobs, ray, resume, pairs, on_result=cb),
-                                done=grid.size - len(cases))
-    except GridError as exc:
-        return print_error(str(exc))
-    except KeyboardInterrupt:
-        con.print(f"[yellow]interrupted: the finished runs are in {out / 'results.jsonl'} and envelope.md; "
-                  "--resume runs the rest and draws the maps[/yellow]")
-        return 130
-    wall = time.perf_counter() - t0
-    for lab, e in env.items():
-        a = e["all"]
-        causes = ", ".join(f"{c} {k}" for c, k in a["causes"].items() if k)
-        con.print(f"{lab}: {a['failed']}/{a['n']} runs failed ({_rate(a)}){': ' + causes if causes else ''}")
-    con.print(f"{grid.size} runs ({len(cases)} this session) in {wall:.0f} s wall, jobs={jobs}; wrote {out}/"
-              "envelope.md, envelope.json, failure-*.png, results.jsonl")
-    return 0
+__all__ = ["CAUSES", "DIMENSIONS", "Episode", "FailureWatch", "Grid", "GridError", "RobustCase", "RobustResult",
+           "build_robust_scenario", "check_grid", "classify", "parse_axes", "rate_cell", "read_records", "run_grid",
+           "write_maps"]
