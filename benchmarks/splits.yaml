@@ -4,7 +4,8 @@
 #
 # A test entry is a built-in scenario name (or a YAML path), or {name, scenario, set} to run a variant
 # of one with dotted-path overrides (here: the plane the built-ins were tuned on, made softer and moved,
-# so that the plane kind is tested in the idealised world on a part nobody tuned on).
+# so that the plane kind is tested in the idealised world on a part nobody tuned on; and the two parts
+# from files in a real UR5e's world). A `set` value replaces the whole field it names.
 tuning:
   scenarios: [plane]
   seeds: [100, 101, 102]
@@ -28,3 +29,7 @@ test:
       - curved-ur5e
       - stepped-ur5e
       - complex-ur5e
+      # the two parts from files in the same world (as the -ur5e scenarios are made: the robot and sensor
+      # sections replaced by the UR5e profiles)
+      - {name: casting-ur5e, scenario: casting, set: {robot: {profile: ur5e}, sensor: {profile: ur-e-builtin}}}
+      - {name: blade-ur5e, scenario: blade, set: {robot: {profile: ur5e}, sensor: {profile: ur-e-builtin}}}

@@ -37,7 +37,8 @@ def test_the_committed_protocol_covers_every_surface_kind_in_both_worlds():
     split = load_splits()
     assert set(split.worlds) == {"idealised", "ur5e"}
     kinds = {w: {load_scenario(e.scenario).surface.kind for e in es} for w, es in split.worlds.items()}
-    assert {"plane", "slope", "curved", "stepped"} <= kinds["idealised"] and kinds["ur5e"] >= {"plane", "slope"}
+    assert {"plane", "slope", "curved", "stepped"} <= kinds["idealised"] and kinds["ur5e"] == kinds["idealised"]
+    assert len(kinds["idealised"]) >= 6  # the primitives, the free-form surface, a heightfield and a mesh
     assert not set(split.tuning_scenarios) & split.test_names()  # nothing tested on what it was tuned on
     assert not set(split.tuning_seeds) & set(split.test_seeds)
 
