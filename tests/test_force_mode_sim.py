@@ -160,3 +160,21 @@ def test_the_tuned_preset_is_the_committed_search_s_best():
                       .read_text())["best"]
     p = resolve("ur-force-mode-tuned").params()
     assert (p.gain_scaling, p.damping, p.speed_limit) == (best["gain_scaling"], best["damping"], best["speed_limit"])
+
+
+def test_a_cb3_control_box_runs_force_mode_at_125_hz():
+    """CB3 (robot profile ur5-cb3): the control box cycles at 125 Hz, the law integrates over its 8 ms
+    cycle, and the force is still made and held (a slower loop, the same documented law)."""
+    s = _scenario(8.0)
+    d = s.model_dump()
+    d["robot"] = {"profile": "ur5-cb3"}
+    d["timing"] = {**d["timing"], "control_rate": 125.0}
+    scn = type(s).model_validate(d)
+    assert scn.robot.cycle_hz == 125.0
+    r = run(scn, FreeFall(speed=0.01))
+    assert r.status == "ok", r.reason
+    assert np.median(np.diff(r.trace["t"])) == pytest.approx(0.008)
+    f, t = r.trace["f_true"], r.trace["t"]
+    late = t > t[np.argmax(f > 1.0)] + 3.0
+    assert np.count_nonzero(late) > 60
+    assert np.mean(f[late]) == pytest.approx(10.0, abs=1.5)

@@ -408,3 +408,23 @@ def test_peer_that_stalls_inside_ur_rtde_setup_is_cut_off_by_the_hard_deadline(t
     t_setup = float(proc.stdout.split("SETUP", 1)[1].split()[0])
     # the 2 s deadline (+ the watchdog's start-up and this process's exit; the watchdog holds no pipe of it)
     assert 2.0 <= t_end - t_setup < 3.5, (t_end - t_setup, proc.stderr)
+
+
+def test_the_emulator_starts_a_ur10e_cell_at_its_own_start_pose():
+    """The emulated arm of a UR10e scenario (jku-ramp) is the UR10e model, and its start pose is that arm's IK
+    of the path's start (it was the UR5e's names and IK: the emulator could not start a UR10e cell)."""
+    from cfpc_mj.backends.sim import nominal_surface
+    from cfpc_mj.emulator.server import SimArm, default_q0
+    from cfpc_mj.robot.kinematics import kinematics_for
+
+    arm = SimArm("jku-ramp")
+    assert arm.scenario.robot.arm == "ur10e"
+    q0 = default_q0(arm)
+    scn = arm.scenario
+    nominal = nominal_surface(scn)
+    want = nominal.point(scn.path.s_start) + scn.path.start_height * nominal.normal(scn.path.s_start)
+    got, _ = kinematics_for(scn).tcp_pose(q0)
+    assert np.allclose(got, want, atol=1e-4)
+    arm.reset(q0)
+    s = arm.state()
+    assert np.allclose(s.tcp_pose[:3], want, atol=1e-3)  # MuJoCo's UR10e agrees: it stands where it should

@@ -161,7 +161,7 @@ class SimArm:
             self.scenario = apply_world(self.scenario, world)
         self.sim = SimBackend(self.scenario, seed=seed)
         self.dt = self.sim.control_dt
-        pre = scene_model.ROBOT_PREFIX
+        pre = scene_model.robot_prefix(self.scenario.robot.arm)  # the scenario's arm (ur5e, ur10e)
         m = self.sim.model
         self._tcp = m.site(pre + scene_model.TCP_SITE).id
         self._ft = m.site(pre + scene_model.FT_SITE).id
@@ -801,13 +801,14 @@ def default_q0(arm: RobotModel) -> np.ndarray:
     if scn is None:
         return np.array(scene_model.HOME_Q)
     from cfpc_mj.backends.sim import nominal_surface
-    from cfpc_mj.robot.kinematics import Kinematics
+    from cfpc_mj.robot.kinematics import kinematics_for
     from cfpc_mj.scene.path import tool_rotation
 
     nominal = nominal_surface(scn)
     s0, h0 = scn.path.s_start, scn.path.start_height
-    return Kinematics().solve_ik(np.array(scene_model.HOME_Q), nominal.point(s0) + h0 * nominal.normal(s0),
-                                 tool_rotation(nominal, s0))
+    # the scenario's own arm (a UR10e cell's start pose is not the UR5e's IK of the same point)
+    return kinematics_for(scn).solve_ik(np.array(scene_model.HOME_Q), nominal.point(s0) + h0 * nominal.normal(s0),
+                                        tool_rotation(nominal, s0))
 
 
 # --------------------------------------------------------------------------------------------------
