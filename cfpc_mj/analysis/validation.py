@@ -8,6 +8,13 @@ reads a few N of noise before contact); a recording whose contact so found is mo
 from t = 0 is shifted so that it is at 0. The simulated trace (its true contact force) is aligned the
 same way, so both are summarised by the same signatures (cfpc_mj.analysis.signatures) over the same
 windows.
+
+A recording can also be the folder of a `cfpc-bench run` (trace.npz + meta.json: a run on the robot, or against
+`cfpc-bench emulate`). Its force is the true contact force when the trace has one (a simulated run), else the
+measured (filtered) force, the only one a robot has; the simulated side is then read on its measured force too,
+signatures and metrics alike (`force_source`), so that the two are compared like for like. Beside the
+signatures, the run's own metrics (cfpc_mj.analysis.metrics: overshoot, settling, RMSE, peak) of both runs and
+their relative differences (`compare_metrics`).
 """
 
 from __future__ import annotations
@@ -21,8 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from cfpc_mj.analysis.metrics import Metrics, compute_metrics
 from cfpc_mj.analysis.signatures import signatures
 from cfpc_mj.errors import CfpcError
+from cfpc_mj.loop.trace import Trace, TraceError
 
 #: Tolerances of the validation (issue 21): the simulated impact peak within 40 % of the real one, the
 #: dominant frequency within 30 %.
@@ -33,6 +42,10 @@ ALIGN_TOL_S = 0.05
 CONTACT_FRACTION, CONTACT_MIN_N = 0.2, 5.0
 SIGNATURE_UNITS = {"f_d": "N", "peak_N": "N", "lost_frac": "1", "f_dom_Hz": "Hz", "hold_mean_N": "N",
                    "hold_std_N": "N", "settle_s": "s"}
+
+
+#: The run metrics a run-folder validation puts side by side (cfpc_mj.analysis.metrics), with their units.
+METRIC_KEYS = {"overshoot_pct": "% of f_d", "settling_time": "s", "rmse": "N", "peak_force_n": "N"}
 
 
 class RecordingError(CfpcError, ValueError):
@@ -47,6 +60,81 @@ class Recording:
     force: np.ndarray
     f_desired: object
     source: str
+    #: a run folder's: its trace (as recorded) and which force `force` is ('true' | 'measured')
+    trace: Trace | None = None
+    force_source: str = "true"
+
+
+def is_run_dir(path: str | Path) -> bool:
+    """Whether `path` is the folder of a `cfpc-bench run` (it holds trace.npz)."""
+    return Path(path).is_dir() and (Path(path) / "trace.npz").is_file()
+
+
+def load_run(path: str | Path) -> Recording:
+    """A run folder (trace.npz + meta.json) as a recording: its true contact force if the trace has one,
+    else its measured force (see the module doc). RecordingError if it is not a readable run."""
+    path = Path(path)
+    if not is_run_dir(path):
+        raise RecordingError(f"{path}: not a run folder (no trace.npz)")
+    if not (path / "meta.json").is_file():
+        raise RecordingError(f"{path}: a run folder needs its meta.json beside trace.npz")
+    try:
+        trace = Trace.load(path)
+    except TraceError as exc:
+        raise RecordingError(str(exc)) from None
+    if not isinstance(trace.meta.get("scenario"), dict):
+        raise RecordingError(f"{path}/meta.json: no scenario (not written by `cfpc-bench run`)")
+    if trace.n < 16:
+        raise RecordingError(f"{path}: the run has {trace.n} ticks (>= 16 needed)")
+    source = "true" if np.any(np.isfinite(trace["f_true"])) else "measured"
+    return run_recording(trace, source, str(path))
+
+
+def run_recording(trace: Trace, source: str = "true", name: str = "simulation") -> Recording:
+    """A run's trace as a recording on its `source` force ('true': f_true, 'measured': f_meas), t = 0 at
+    first contact, the desired force per sample."""
+    t = np.asarray(trace["t"], dtype=float)
+    f = np.nan_to_num(np.asarray(trace["f_true" if source == "true" else "f_meas"], dtype=float))
+    t0 = contact_time(t, f) or 0.0
+    f_d = np.nan_to_num(np.asarray(trace["f_des"], dtype=float))
+    return Recording(t - t0, f, f_d, name, trace, source)
+
+
+def measured_only(trace: Trace) -> Trace:
+    """A copy of the trace without its ground truth (f_true NaN), as a robot records it: its metrics are
+    then computed on the measured force (cfpc_mj.analysis.metrics picks f_true when there is one)."""
+    data = {k: np.array(trace[k]) for k in trace.data}
+    data["f_true"] = np.full(trace.n, np.nan)
+    return Trace(capacity=trace.n, data=data, n=trace.n, meta=dict(trace.meta))
+
+
+def run_metrics(rec: Recording, status: str = "ok") -> Metrics:
+    """The run metrics of a run-folder recording, on its force source."""
+    if rec.trace is None:
+        raise ValueError("run_metrics needs a recording read from a run (load_run / run_recording)")
+    trace = rec.trace if rec.force_source == "true" else measured_only(rec.trace)
+    return compute_metrics(trace, status)
+
+
+def _rel(a: float | None, b: float | None) -> float | None:
+    """(b - a) / |a|, None when either is undefined or a is 0."""
+    if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)) or a == 0:
+        return None
+    return (b - a) / abs(a)
+
+
+def compare_metrics(real: Metrics, sim: Metrics) -> dict:
+    """METRIC_KEYS of both runs and the relative differences (sim - real) / |real| (None where undefined):
+    {'force_source', 'units', 'real', 'sim', 'rel_diff', 'status': {real, sim}}."""
+    def val(m: Metrics, k: str) -> float | None:
+        v = getattr(m, k)
+        return None if v is None or not math.isfinite(v) else float(v)
+
+    r = {k: val(real, k) for k in METRIC_KEYS}
+    s = {k: val(sim, k) for k in METRIC_KEYS}
+    return {"force_source": real.force_source, "units": dict(METRIC_KEYS), "real": r, "sim": s,
+            "rel_diff": {k: _rel(r[k], s[k]) for k in METRIC_KEYS},
+            "status": {"real": real.status, "sim": sim.status}}
 
 
 def load_recording(path: str | Path) -> Recording:
@@ -119,7 +207,8 @@ def align_contact(t: np.ndarray, force: np.ndarray) -> np.ndarray:
 
 
 def sim_recording(trace) -> Recording:
-    """The simulated run as a recording: its true contact force (N), t = 0 at first contact."""
+    """The simulated run as a recording: its true contact force (N), t = 0 at first contact, the largest
+    desired force (the .npz / .csv validation; a run folder's uses run_recording)."""
     t = np.asarray(trace["t"], dtype=float)
     f = np.nan_to_num(np.asarray(trace["f_true"], dtype=float))
     t0 = contact_time(t, f) or 0.0

@@ -373,10 +373,35 @@ def _touch(plan: Plan, cfg: IdentifyConfig, kin, rec: Recording, tick, info: dic
 # --------------------------------------------------------------------------------------------------
 # Analysis of the recordings
 # --------------------------------------------------------------------------------------------------
+def held_sample_rate(t: np.ndarray, wrench: np.ndarray, control_rate: float, min_pairs: int = 100) -> float | None:
+    """The sensor's own sample rate (Hz) from readings one robot tick apart: the share of them that repeat the
+    previous reading (all six axes) is 1 - rate / control_rate. Over RTDE a reading now and then misses a robot
+    tick, and two readings two ticks apart never share a sample of a sensor at half the rate: counted with the
+    others (analysis.identify.sensor_at_rest), they read a 250 Hz sensor at 280-320 Hz. None with fewer than
+    min_pairs such pairs."""
+    t = np.asarray(t, dtype=float)
+    w = np.asarray(wrench, dtype=float)
+    idx = fit.unique_samples(t)
+    t, w = t[idx], w[idx]
+    if len(t) < 2:
+        return None
+    one = np.round(np.diff(t) * control_rate) == 1
+    if np.count_nonzero(one) < min_pairs:
+        return None
+    same = np.all(np.diff(w, axis=0) == 0, axis=1)
+    return float(control_rate * (1.0 - np.count_nonzero(same & one) / np.count_nonzero(one)))
+
+
 def analyse_rest(a: dict[str, np.ndarray], control_rate: float, tool_mass: float | None, kin) -> dict:
     from cfpc_mj.robot.estimator import GravityCompensator, tool_params_for
 
     res = fit.sensor_at_rest(a["t"], a["wrench"], control_rate)
+    rate = held_sample_rate(a["t"], a["wrench"], control_rate)
+    if rate is not None and rate < 0.97 * control_rate and res["sample_rate_hz"] > 0:  # a sensor slower than the loop
+        # the spectrum was read at the biased rate: its frequencies (and the fitted bandwidth) scale with it
+        scale = rate / res["sample_rate_hz"]
+        res.update(sample_rate_hz=rate, bandwidth_hz=res["bandwidth_hz"] * scale,
+                   psd_f=np.asarray(res["psd_f"]) * scale)
     comp = GravityCompensator(tool_params_for(tool_mass))
     R = kin.sensor_rotation(a["q"][0])
     means = np.array([ax["mean"] for ax in res["axes"]])
