@@ -292,10 +292,15 @@ def fresh_host() -> str:
     return f"127.{60 + pid % 150}.{pid // 150 % 250}.{next(_hosts)}"
 
 
+#: Over RTDE every world runs in the main pass; the fast world (its ~4 ms servo delay is the one a busy
+#: machine's latency threatens most) also in CI's busy pass (`realtime`): one is the stress test, three
+#: would be 2 minutes more of CI for the same question.
+RTDE_WORLDS = [pytest.param(w, marks=pytest.mark.realtime) if w.startswith("fast") else w for w in WORLDS]
+
+
 @needs_ur_rtde
 @pytest.mark.slow
-@pytest.mark.realtime
-@pytest.mark.parametrize("name", WORLDS)
+@pytest.mark.parametrize("name", RTDE_WORLDS)
 def test_identify_recovers_a_hidden_world_over_rtde(name, tmp_path, base, kin):
     with EmulatorProcess(fresh_host(), "--world", str(DATA / f"{name}.yaml"), lifetime=90.0) as emu:
         res = runner.invoke(app, ["identify", "--backend", "rtde", "--host", emu.host, "--out", str(tmp_path),
