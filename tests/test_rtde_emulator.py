@@ -406,8 +406,10 @@ def test_peer_that_stalls_inside_ur_rtde_setup_is_cut_off_by_the_hard_deadline(t
     assert proc.returncode != 0 and "CONSTRUCTED" not in proc.stdout
     assert "did not finish within 2.0 s" in proc.stderr, proc.stderr
     t_setup = float(proc.stdout.split("SETUP", 1)[1].split()[0])
-    # the 2 s deadline (+ the watchdog's start-up and this process's exit; the watchdog holds no pipe of it)
-    assert 2.0 <= t_end - t_setup < 3.5, (t_end - t_setup, proc.stderr)
+    # not before the 2 s deadline, and cut off by it: without the watchdog ur_rtde blocks until this test's
+    # 20 s timeout. No tighter upper bound: the watchdog's wake-up, the kill and the reaping are at the
+    # scheduler's mercy (5.5 s beside two busy processes and CI's own load, where an idle machine takes ~2.1 s)
+    assert 2.0 <= t_end - t_setup < 12.0, (t_end - t_setup, proc.stderr)
 
 
 def test_the_emulator_starts_a_ur10e_cell_at_its_own_start_pose():
