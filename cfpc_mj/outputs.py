@@ -64,6 +64,12 @@ def check_out_dir(path: str | Path, option: str = "--out") -> Path:
     return out
 
 
+def file_slug(text: str) -> str:
+    """A file-name-safe form of a name or controller spec: its runs of letters and digits joined by '-'
+    ('examples/admittance.py:Admittance' -> 'examples-admittance-py-Admittance')."""
+    return "-".join(p for p in "".join(ch if ch.isalnum() else " " for ch in text).split())
+
+
 # --------------------------------------------------------------------------------------------------
 # Atomic writes
 # --------------------------------------------------------------------------------------------------

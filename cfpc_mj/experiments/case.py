@@ -124,6 +124,21 @@ def build_scenario(case: Case):
     return type(scn).model_validate(d)
 
 
+def with_overrides(scn, overrides: tuple[tuple[str, Any], ...]):
+    """The scenario with dotted-path overrides applied (("surface.k_e", 1e5), ("robot", {...}): a value
+    replaces the whole field it names) and validated again; the scenario itself when there are none."""
+    if not overrides:
+        return scn
+    d = scn.model_dump()
+    for dotted, value in overrides:
+        node = d
+        *head, last = dotted.split(".")
+        for k in head:
+            node = node[k]
+        node[last] = value
+    return type(scn).model_validate(d)
+
+
 def build_controller(case: Case, scn=None):
     """The controller of a case (a registry.ControllerSpec): its config file, its params, then a swept
     controller parameter. Raises ControllerError for a bad spec or parameter."""
@@ -167,4 +182,5 @@ def run_case(case: Case) -> CaseResult:
         return case.failed(f"{type(exc).__name__}: {exc}", time.perf_counter() - t0, scn)
 
 
-__all__ = ["SCENARIO_PARAMS", "Case", "CaseResult", "build_controller", "build_scenario", "run_case"]
+__all__ = ["SCENARIO_PARAMS", "Case", "CaseResult", "build_controller", "build_scenario", "run_case",
+           "with_overrides"]

@@ -35,10 +35,10 @@ import numpy as np
 
 from cfpc_mj.errors import CfpcError
 from cfpc_mj.experiments.bench import execute, git_rev, resumable
-from cfpc_mj.experiments.case import Case, CaseResult, build_scenario
+from cfpc_mj.experiments.case import Case, CaseResult, build_scenario, with_overrides
 from cfpc_mj.experiments.splits import Split
 from cfpc_mj.experiments.store import ResultStore
-from cfpc_mj.outputs import atomic_write_json, atomic_write_text
+from cfpc_mj.outputs import atomic_write_json, atomic_write_text, file_slug
 
 METRICS = ("overshoot_pct", "peak_force_n", "settling_time", "rmse", "contact_losses")
 CI, N_BOOT, BOOT_SEED = 0.95, 2000, 0
@@ -74,17 +74,7 @@ class LeaderboardCase(Case):
         return f"{self.cell}#seed{self.seed}"
 
     def make_scenario(self):
-        scn = build_scenario(self)
-        if not self.overrides:
-            return scn
-        d = scn.model_dump()
-        for dotted, value in self.overrides:
-            node = d
-            *head, last = dotted.split(".")
-            for k in head:
-                node = node[k]
-            node[last] = value
-        return type(scn).model_validate(d)
+        return with_overrides(build_scenario(self), self.overrides)
 
     def run_options(self, scn) -> dict[str, Any]:
         if self.rrd is None:
@@ -168,7 +158,7 @@ def tune_candidates(entrants: Sequence[Entrant], split: Split, budget: int, out:
     from cfpc_mj.experiments.tuning import tune
 
     for e in entrants:
-        rec = tune(e.spec, split, budget, Path(out) / f"tune-{_slug(e.label)}", jobs=jobs, params=e.params)
+        rec = tune(e.spec, split, budget, Path(out) / f"tune-{file_slug(e.label)}", jobs=jobs, params=e.params)
         e.params, e.record = {**e.params, **rec["best"]["params"]}, rec
 
 
@@ -181,16 +171,12 @@ def plan(entrants: Sequence[Entrant], split: Split, rrd_dir: Path | None = None)
         for world, entries in split.worlds.items():
             for t in entries:
                 for sd in split.test_seeds:
-                    rrd = (str(rrd_dir / world / t.name / _slug(e.label) / f"seed{sd}.rrd")
+                    rrd = (str(rrd_dir / world / t.name / file_slug(e.label) / f"seed{sd}.rrd")
                            if rrd_dir is not None and sd == split.test_seeds[0] else None)
                     cases.append(LeaderboardCase(t.scenario, split.test_profile, e.spec, sd,
                                                  params=tuple(sorted(e.params.items())), world=world,
                                                  entry=t.name, overrides=t.overrides, rrd=rrd))
     return cases
-
-
-def _slug(s: str) -> str:
-    return "-".join(p for p in "".join(ch if ch.isalnum() else " " for ch in s).split())
 
 
 # -- statistics -------------------------------------------------------------------------------------

@@ -41,9 +41,9 @@ import numpy as np
 from cfpc_mj.controllers.presets import label as preset_label
 from cfpc_mj.controllers.presets import the_one, with_role
 from cfpc_mj.experiments.bench import DEFAULT_CONTROLLERS, execute
-from cfpc_mj.experiments.case import Case, CaseResult, build_controller, build_scenario
+from cfpc_mj.experiments.case import Case, CaseResult, build_controller, build_scenario, with_overrides
 from cfpc_mj.experiments.store import ResultStore
-from cfpc_mj.outputs import atomic_savefig, atomic_write_json, atomic_write_text
+from cfpc_mj.outputs import atomic_savefig, atomic_write_json, atomic_write_text, file_slug
 
 SURFACES = ("plane", "slope", "curved", "stepped", "complex")
 #: The presets the paper's evaluation is about (sections 1-8 and the claims table): the careful HFPC
@@ -136,23 +136,10 @@ class ReportResult(CaseResult):
     ctrl_params: dict[str, Any] = field(default_factory=dict)
 
 
-def _set_path(d: dict, dotted: str, value: Any) -> None:
-    keys = dotted.split(".")
-    for k in keys[:-1]:
-        d = d[k]
-    d[keys[-1]] = value
-
-
 def build_report_scenario(case: ReportCase):
-    """The case's scenario: bench.build_scenario (scenario, seed, duration) with the report's dotted
+    """The case's scenario: case.build_scenario (scenario, seed, duration) with the report's dotted
     overrides applied and validated."""
-    scn = build_scenario(case)
-    if not case.scenario:
-        return scn
-    d = scn.model_dump()
-    for path, value in case.scenario:
-        _set_path(d, path, value)
-    return type(scn).model_validate(d)
+    return with_overrides(build_scenario(case), case.scenario)
 
 
 def _smooth(x: np.ndarray, n: int) -> np.ndarray:
@@ -902,12 +889,6 @@ VS_PLOT = (("overshoot_pct", "overshoot, true force (%)"), ("peak_force_n", "pea
            ("settling_time", "settling time (s)"), ("rmse", "force RMSE (N)"))
 
 
-def _slug(spec: str) -> str:
-    """A file-name-safe form of a controller spec ('examples/admittance.py:Admittance' ->
-    'examples-admittance-py-Admittance')."""
-    return "-".join(p for p in "".join(ch if ch.isalnum() else " " for ch in spec).split())
-
-
 def _sec_candidate(res: dict[str, CaseResult], plan: Plan, out: Path, spec: str, number: int) -> str:
     """Section `number`: controller `spec` against bench's default controllers (the baselines) on
     candidate_surfaces(plan), constant profile, seed 0: a table per surface, how often the candidate is
@@ -965,7 +946,7 @@ def _sec_candidate(res: dict[str, CaseResult], plan: Plan, out: Path, spec: str,
     axes[0, 0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: never over a bar
     axes[0, 0].set_title(f"{spec} against the baselines (constant 10 N, seed 0)", fontsize=9)
     fig.tight_layout()
-    name = f"candidate-{_slug(spec)}.png"
+    name = f"candidate-{file_slug(spec)}.png"
     _save_figure(fig, out, name, dpi=110)
     dur = "the scenario's duration" if plan.duration is None else f"{plan.duration:g} s runs"
     return "\n".join([
