@@ -27,6 +27,7 @@ from cfpc_mj.analysis import identify as fit
 from cfpc_mj.backends.sim import SimBackend
 from cfpc_mj.cli.main import app
 from cfpc_mj.experiments import identify as idf
+from cfpc_mj.robot.estimator import tool_params_for
 from cfpc_mj.robot.kinematics import Kinematics
 from cfpc_mj.scene.scenario import (
     ROBOT_PROFILES,
@@ -41,6 +42,10 @@ DATA = Path(__file__).parent / "data" / "identify"
 WORLDS = sorted(p.stem for p in DATA.glob("*.yaml"))
 #: The issue's tolerances: delay 10 %, bandwidth 20 %, noise 10 %, stiffness 15 %.
 TOL = dict(delay=0.10, bandwidth=0.20, noise=0.10, stiffness=0.15)
+#: The tool's load (the issue names no tolerance): mass within 3 %, centre of mass within 3 mm. Gravity
+#: compensation with these leaves under 0.1 N of a 2 kg tool's weight per 1 % of mass, and 3 mm of
+#: centre of mass is 0.06 N m of torque.
+TOOL_TOL = dict(mass=0.03, com_mm=3.0)
 #: identify's options in these tests: shorter than the defaults, touch close to the part
 FAST = ["--rest-s", "2.5", "--chirp-s", "5", "--touch", "--touch-force", "15", "--touch-clearance-mm", "1",
         "--touch-speed-mm", "4", "--touch-fast-mm", "20"]
@@ -129,6 +134,7 @@ def truth(name: str, base, kin) -> dict:
         _TRUTH[name] = dict(delay_ms=float(np.mean(true_delay_ms(hidden, q0))),
                             bandwidth_hz=float(np.mean(true_bandwidth_hz(hidden, q0))),
                             noise=w["sensor"]["noise_force"], k_e=w["surface"]["k_e"],
+                            tool=tool_params_for(hidden.grinder.tool_mass, hidden.grinder.tool_com),
                             T_ms=hidden.robot.delay_s * 1e3, tau_ms=hidden.robot.smoothing_tau * 1e3)
     return _TRUTH[name]
 
@@ -160,12 +166,25 @@ def check(figures: dict, tr: dict, label: str, link_ms: float = 0.0) -> dict:
     return err
 
 
+def check_tool(figures: dict, tr: dict, label: str) -> None:
+    """The tool's mass and centre of mass against the hidden world's (the grinder's, when it names none)."""
+    tl = figures["tool"]
+    mass_err = tl["mass"] / tr["tool"].mass - 1
+    com_err = float(np.linalg.norm(np.array(tl["com_mm"]) - 1e3 * np.array(tr["tool"].com)))
+    print(f"{label}: tool mass {tl['mass']:.3f} kg ({mass_err:+.1%}), centre of mass "
+          f"{np.round(tl['com_mm'], 1).tolist()} mm ({com_err:.2f} mm off)")
+    assert abs(mass_err) < TOOL_TOL["mass"] and com_err < TOOL_TOL["com_mm"], label
+
+
 def check_box_and_speed(out: Path, kin) -> None:
     """The excitation stayed in the box and under the speed limit (checked on the recording: every
     command, and the measured joints)."""
     cfg = json.loads((out / "identify.json").read_text())["config"]
     lo, hi = np.array(cfg["box_lo"]), np.array(cfg["box_hi"])
-    for phase in ("rest", "servo", "touch"):
+    for phase in ("rest", "poses", "servo", "touch"):
+        if not (out / f"{phase}.npz").exists():
+            assert phase == "poses", phase
+            continue
         rec = np.load(out / f"{phase}.npz")
         speed = np.max(np.abs(np.diff(rec["cmd"], axis=0))) / float(rec["dt"])
         assert speed <= cfg["max_joint_speed"] + 1e-9, phase
@@ -193,8 +212,11 @@ def test_identify_recovers_a_hidden_world_in_simulation(name, tmp_path, base, ki
                               "--out", str(tmp_path), *FAST])
     assert res.exit_code == 0, res.output
     figures = json.loads((tmp_path / "identify.json").read_text())["figures"]
-    check(figures, truth(name, base, kin), f"sim {name}")
-    for f in ("world.yaml", "identify.md", "rest.npz", "servo.npz", "touch.npz", "servo_fit.png", "touch_fit.png"):
+    tr = truth(name, base, kin)
+    check(figures, tr, f"sim {name}")
+    check_tool(figures, tr, f"sim {name}")
+    for f in ("world.yaml", "identify.md", "rest.npz", "poses.npz", "servo.npz", "touch.npz", "servo_fit.png",
+              "touch_fit.png", "tool_fit.png"):
         assert (tmp_path / f).is_file(), f
     check_box_and_speed(tmp_path, kin)
     # the world file is a profile a scenario can name, and it runs
@@ -209,6 +231,9 @@ def test_identify_recovers_a_hidden_world_in_simulation(name, tmp_path, base, ki
     assert scn.sensor.noise_force == wy["sensor"]["noise_force"] and scn.sensor.lag_ticks == 2
     whole = apply_world(base, w)
     assert whole.surface.k_e == wy["surface"]["k_e"] and whole.robot.servo == "ur-servoj"
+    # the tool: simulated with the identified load, and the loop compensates that load
+    assert whole.grinder.tool_mass == wy["tool"]["mass"] and list(whole.grinder.tool_com) == wy["tool"]["com"]
+    assert tool_params_for(whole.grinder.tool_mass, whole.grinder.tool_com).mass == wy["tool"]["mass"]
     be = SimBackend(whole)
     be.reset(idf.start_pose(base, kin))
     be.step()
@@ -248,8 +273,8 @@ def test_unreachable_host_exits_2_in_one_line(tmp_path):
 
 
 def test_interrupt_stops_and_keeps_what_was_measured(tmp_path, base, kin):
-    """Ctrl-C in the servo phase: the backend is closed, the rest phase is analysed, the partial servo
-    recording is kept."""
+    """Ctrl-C in the servo phase: the backend is closed, the rest and poses phases are analysed, the partial
+    servo recording is kept."""
     cfg = idf.IdentifyConfig(rest_s=2.0, chirp_s=4.0, box_lo=(-1, -1, 0), box_hi=(1, 1, 1))
     plan = idf.make_plan(base, cfg, kin, 1 / base.timing.control_rate)
 
@@ -264,13 +289,13 @@ def test_interrupt_stops_and_keeps_what_was_measured(tmp_path, base, kin):
             raise KeyboardInterrupt
 
     out = idf.run_procedure(Closing(base), plan, cfg, kin, on_tick=on_tick)
-    assert out.status == "interrupted" and out.complete == ["rest"] and Closing.closed == 1
+    assert out.status == "interrupted" and out.complete == ["rest", "poses"] and Closing.closed == 1
     ident = idf.analyse(out, plan, cfg, base, kin)
     idf.write_outputs(tmp_path, out, plan, cfg, base, ident)
     servo = np.load(tmp_path / "servo.npz")
     assert len(servo["t"]) == 300 and not bool(servo["complete"])
     w = yaml.safe_load((tmp_path / "world.yaml").read_text())
-    assert "sensor" in w and "robot" not in w and w["identified"]["status"] == "interrupted"
+    assert "sensor" in w and "tool" in w and "robot" not in w and w["identified"]["status"] == "interrupted"
     assert "interrupted" in (tmp_path / "identify.md").read_text()
 
 
@@ -302,12 +327,19 @@ RTDE_WORLDS = [pytest.param(w, marks=pytest.mark.realtime) if w.startswith("fast
 @pytest.mark.slow
 @pytest.mark.parametrize("name", RTDE_WORLDS)
 def test_identify_recovers_a_hidden_world_over_rtde(name, tmp_path, base, kin):
+    w = load_world(DATA / f"{name}.yaml")
+    poses = [] if "tool" in w else ["--no-poses"]  # real time: ~12 s a world; the one with its own tool
     with EmulatorProcess(fresh_host(), "--world", str(DATA / f"{name}.yaml"), lifetime=90.0) as emu:
         res = runner.invoke(app, ["identify", "--backend", "rtde", "--host", emu.host, "--out", str(tmp_path),
-                                  *FAST])
+                                  *FAST, *poses])
     assert res.exit_code == 0, res.output + "\n".join(emu.lines[-20:])
     figures = json.loads((tmp_path / "identify.json").read_text())["figures"]
-    check(figures, truth(name, base, kin), f"emulator {name}", link_ms=LINK_MS)
+    tr = truth(name, base, kin)
+    check(figures, tr, f"emulator {name}", link_ms=LINK_MS)
+    if not poses:
+        check_tool(figures, tr, f"emulator {name}")
+    else:
+        assert "tool" not in figures and not (tmp_path / "poses.npz").exists()
     check_box_and_speed(tmp_path, kin)
     assert yaml.safe_load((tmp_path / "world.yaml").read_text())["robot"]["servo"] == "ur-servoj"
 
@@ -355,5 +387,19 @@ def test_fit_primitives_on_synthetic_data():
     y = fit.apply_servo_model(q, 0.002, 0.012, 0.03)
     sf = fit.fit_servo_model(q, y, 0.002)
     assert abs(sf.delay_s - 0.012) < 5e-4 and abs(sf.tau_s / 0.03 - 1) < 0.03
+    # the tool's load from static poses: known mass, centre of mass and bias, noisy means
+    from scipy.spatial.transform import Rotation
+
+    from cfpc_mj.robot.estimator import GravityCompensator, ToolParams
+
+    tool = ToolParams(mass=1.8, com=(0.004, -0.007, 0.09))
+    bias = np.array([1.0, -2.0, 3.0, 0.05, -0.02, 0.01])
+    Rs = [Rotation.from_rotvec(v).as_matrix() @ np.diag([1.0, -1.0, -1.0]) for v in
+          ([0, 0, 0], [0.35, 0, 0], [0, 0.35, 0], [-0.35, 0, 0], [0, -0.35, 0])]
+    W = [bias - GravityCompensator(tool).gravity_wrench(R) + rng.normal(0, [0.01] * 3 + [2e-4] * 3) for R in Rs]
+    tl = fit.fit_tool_load(Rs, W)
+    assert abs(tl["mass"] / 1.8 - 1) < 0.01 and np.allclose(tl["com"], tool.com, atol=5e-4)
+    assert np.allclose(tl["bias"], bias, atol=0.05) and tl["mass_se"] < 0.01
+    assert fit.fit_tool_load(Rs[:1] * 3, W[:1] * 3) is None  # one orientation: mass and bias inseparable
     fields, _ = fit.servoj_fields(0.012, 0.03, 500.0, 0.03)
     assert fields["delay_cycles"] == 6 and abs(0.03 * math.sqrt(300 / fields["gain"]) - 0.03) < 1e-6

@@ -60,7 +60,7 @@ from cfpc_mj.cli.main import app
 from cfpc_mj.controllers.registry import resolve
 from cfpc_mj.loop.runner import run
 from cfpc_mj.loop.trace import Trace
-from cfpc_mj.scene.scenario import apply_world, load_scenario
+from cfpc_mj.scene.scenario import apply_world, load_scenario, load_world
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_identify import DATA, WORLDS, fresh_host, needs_ur_rtde  # noqa: E402
@@ -134,9 +134,11 @@ def within(a: float, b: float, floor: float) -> bool:
 @pytest.mark.parametrize("name", WORLDS)
 def test_a_run_in_the_identified_world_reproduces_the_emulated_run(name, tmp_path):
     hidden = DATA / f"{name}.yaml"
+    # the tool's load only where the hidden world has a tool of its own (the poses take ~20 s of real time)
+    poses = [] if "tool" in load_world(hidden) else ["--no-poses"]
     with EmulatorProcess(fresh_host(), "--world", str(hidden), lifetime=150.0) as emu:
-        _invoke(["identify", "--backend", "rtde", "--host", emu.host, "--out", str(tmp_path / "id"), *IDENTIFY],
-                label=f"{name} identify")
+        _invoke(["identify", "--backend", "rtde", "--host", emu.host, "--out", str(tmp_path / "id"), *IDENTIFY,
+                 *poses], label=f"{name} identify")
         world = tmp_path / "id" / "world.yaml"
         robot_run(["run", *RUN, "--backend", "rtde", "--host", emu.host, "--world", str(world)],
                   tmp_path / "robot", f"{name} robot run")

@@ -73,6 +73,25 @@ def test_tool_inertia_matches_estimator_defaults(robot):
     assert com_sensor == pytest.approx(np.array(ToolParams().com), abs=1e-7)
 
 
+@pytest.mark.parametrize("mass, com", [(2.1, (0.006, -0.004, 0.085)), (None, (0.0, 0.01, 0.05))])
+def test_tool_com_sets_the_simulated_load(mass, com):
+    """grinder.tool_com (identify's `tool:`): the tool side of the sensor (tool body + disc) has that mass
+    and centre of mass in MuJoCo, and the gravity compensation's parameters are the same."""
+    from cfpc_mj.robot.estimator import ToolParams, tool_params_for
+
+    m = mujoco.MjModel.from_xml_string(M.robot_xml("ur5e", mass, com))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    b = m.body(M.TOOL_BODY).id
+    expect = tool_params_for(mass, com)
+    assert expect.mass == (mass if mass is not None else ToolParams().mass) and expect.com == com
+    assert m.body_subtreemass[b] == pytest.approx(expect.mass)
+    com_sensor = d.xmat[b].reshape(3, 3).T @ (d.subtree_com[b] - d.xpos[b])
+    assert com_sensor == pytest.approx(np.array(com), abs=1e-9)
+    with pytest.raises(ValueError, match="at least"):
+        M.robot_xml("ur5e", 0.22, com)  # lighter than the disc and the sensor's tool side
+
+
 def test_position_servos_hold_home_under_gravity():
     m = mujoco.MjModel.from_xml_string(M.robot_xml())
     d = mujoco.MjData(m)

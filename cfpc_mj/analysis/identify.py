@@ -42,7 +42,8 @@ class Figure:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(self).items()}
 
 
-def _conf(rel: float) -> str:
+def confidence(rel: float) -> str:
+    """The confidence word of a figure with relative uncertainty rel: high (< 5 %), medium (< 15 %), low."""
     return "high" if rel < 0.05 else "medium" if rel < 0.15 else "low"
 
 
@@ -433,6 +434,54 @@ def fit_stiffness(depth: np.ndarray, force: np.ndarray, f_on: float) -> dict:
     return dict(k=k, d0=d0, k_se=k_se, d0_se=d0_se, rms=math.sqrt(s2), n=n_in)
 
 
-__all__ = ["Figure", "ServoFit", "apply_servo_model", "bandwidth_from_response", "command_stamps",
-           "fit_servo_model", "fit_stiffness", "frequency_response", "held_on_grid", "lowpass_psd_fit",
+# --------------------------------------------------------------------------------------------------
+# Tool load (gravity compensation parameters)
+# --------------------------------------------------------------------------------------------------
+def fit_tool_load(R_ws: list[np.ndarray], wrench: list[np.ndarray], g_z: float = -9.81) -> dict | None:
+    """Mass, centre of mass and sensor bias from the mean raw reading at a few static poses.
+
+    R_ws: rotation world <- sensor at each pose; wrench: the mean raw reading there ([F; T], N and N m,
+    sensor frame); gravity is g_z (m/s^2) along world z. The model (cfpc_mj.robot.estimator's
+    GravityCompensator): reading = b - [m g_s; c x (m g_s)] with g_s = R^T (0, 0, g_z), linear in the
+    unknowns: F = b_F - m g_s, T = b_T + [g_s]x u with u = m c. Two least-squares fits (forces: m, b_F;
+    torques: u, b_T), standard errors from the residuals. Returns mass (kg), com (m, sensor frame), bias
+    (6), their standard errors, the residual rms (N, N m) and the smallest singular value of each design
+    relative to its largest (cond: < ~0.05 means the poses barely turn gravity in the sensor frame). None
+    with fewer than three poses, or poses whose gravity directions do not determine the fit."""
+    if len(R_ws) < 3 or len(R_ws) != len(wrench):
+        return None
+    gs = [np.asarray(R, dtype=float).T @ np.array([0.0, 0.0, g_z]) for R in R_ws]
+    W = np.array(wrench, dtype=float)
+    eye = np.eye(3)
+    A_f = np.vstack([np.column_stack([-g, eye]) for g in gs])  # rows: 3 per pose; x = [m, b_F]
+    A_t = np.vstack([np.hstack([_skew(g), eye]) for g in gs])  # x = [u, b_T]
+    out = {}
+    for key, A, y in (("f", A_f, W[:, :3].ravel()), ("t", A_t, W[:, 3:].ravel())):
+        sv = np.linalg.svd(A, compute_uv=False)
+        if sv[-1] < 1e-6 * sv[0]:
+            return None
+        x, *_ = np.linalg.lstsq(A, y, rcond=None)
+        r = y - A @ x
+        dof = len(y) - A.shape[1]
+        s2 = float(r @ r) / dof if dof > 0 else float("nan")
+        se = np.sqrt(np.maximum(np.diag(s2 * np.linalg.inv(A.T @ A)), 0.0))
+        out[key] = (x, se, math.sqrt(s2) if math.isfinite(s2) else float("nan"), float(sv[-1] / sv[0]))
+    (xf, sef, rms_f, cond_f), (xt, set_, rms_t, cond_t) = out["f"], out["t"]
+    m, m_se = float(xf[0]), float(sef[0])
+    if m <= 0:
+        return None
+    com = xt[:3] / m
+    com_se = np.sqrt((set_[:3] / m) ** 2 + (com * m_se / m) ** 2)
+    return dict(mass=m, mass_se=m_se, com=com.tolist(), com_se=com_se.tolist(),
+                bias=[*xf[1:].tolist(), *xt[3:].tolist()], bias_se=[*sef[1:].tolist(), *set_[3:].tolist()],
+                rms_force=rms_f, rms_torque=rms_t, cond=min(cond_f, cond_t), n_poses=len(R_ws))
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[v]x: _skew(v) @ u == cross(v, u)."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+__all__ = ["Figure", "ServoFit", "apply_servo_model", "bandwidth_from_response", "command_stamps", "confidence",
+           "fit_servo_model", "fit_stiffness", "fit_tool_load", "frequency_response", "held_on_grid", "lowpass_psd_fit",
            "on_grid", "quantisation_step", "sensor_at_rest", "servoj_fields", "step_delays", "unique_samples"]

@@ -78,7 +78,8 @@ class SimBackend:
         xml = scene_model.scene_xml(geom, k_e=scn.surface.k_e, c_e=scn.surface.damping,
                                     friction=scn.surface.friction,
                                     options=scene_model.PhysicsOptions(timestep=t.physics_dt),
-                                    arm=scn.robot.arm, tool_mass=scn.grinder.tool_mass)
+                                    arm=scn.robot.arm, tool_mass=scn.grinder.tool_mass,
+                                    tool_com=scn.grinder.tool_com)
         self.xml = xml
         self.model = mujoco.MjModel.from_xml_string(xml)
         self.data = mujoco.MjData(self.model)
@@ -155,7 +156,7 @@ class SimBackend:
         self._fm_every = max(1, int(round(1.0 / (rb.cycle_hz * t.physics_dt))))  # physics steps per box cycle
         self._q_motion = np.zeros(len(self._arm_act))
         self._ft_site = m.site(P + scene_model.FT_SITE).id
-        self._tool_params = tool_params_for(scn.grinder.tool_mass)
+        self._tool_params = tool_params_for(scn.grinder.tool_mass, scn.grinder.tool_com)
 
     # -- Backend interface -------------------------------------------------------------------------
     def reset(self, q0: np.ndarray) -> Reading:

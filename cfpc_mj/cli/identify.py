@@ -71,12 +71,18 @@ def identify(
     touch_clearance_mm: float = typer.Option(5.0, "--touch-clearance-mm",
                                              help="touch: the slow approach starts this far above the nominal "
                                                   "surface (mm)"),
+    poses: bool = typer.Option(True, "--poses/--no-poses",
+                               help="hold the tool at a few tilted poses: its mass and centre of mass (gravity "
+                                    "compensation) and the sensor's bias"),
+    pose_tilt_deg: float = typer.Option(30.0, "--pose-tilt-deg",
+                                        help="poses: tilt of the tool about the TCP (deg, 5-45), after lifting the "
+                                             "TCP 15 mm along the tool axis"),
     sim_world: Path | None = typer.Option(None, "--sim-world",
                                           help="sim only: the world the simulated cell is in (a world file, "
                                                "unknown to identify; to test identify)"),
     seed: int | None = typer.Option(None, help="sim: sensor-noise seed (default: the scenario's)"),
 ) -> None:
-    """Measure the cell's servo response and sensor (and, with --touch, the part) and write a world profile
+    """Measure the cell's servo response, sensor and tool load (and, with --touch, the part) and write a world profile
     for it: OUT/world.yaml (`robot:` / `sensor:` any scenario can name: `robot: {profile: OUT/world.yaml}`),
     OUT/identify.md with each figure's confidence and plots, OUT/*.npz the raw recordings. Every command goes
     through the backend's safety layer; Ctrl-C or a stopped robot ends it and keeps what was measured."""
@@ -96,7 +102,7 @@ def identify(
     for name, val, lo in (("--max-joint-speed", max_joint_speed, 0.0), ("--rest-s", rest_s, 0.5),
                           ("--chirp-s", chirp_s, 2.0), ("--amplitude-mrad", amplitude_mrad, 0.0),
                           ("--touch-force", touch_force, 0.0), ("--touch-speed-mm", touch_speed_mm, 0.0),
-                          ("--touch-fast-mm", touch_fast_mm, 0.0),
+                          ("--touch-fast-mm", touch_fast_mm, 0.0), ("--pose-tilt-deg", pose_tilt_deg, 0.0),
                           ("--touch-clearance-mm", touch_clearance_mm, -1e-12)):
         if not (math.isfinite(val) and val > lo):
             _fail(f"{name} must be a finite number > {lo:g}, got {val}")
@@ -133,10 +139,10 @@ def identify(
                              max_joint_speed=max_joint_speed, box_lo=lo, box_hi=hi, touch=touch,
                              touch_force=touch_force, touch_speed=touch_speed_mm * 1e-3,
                              touch_fast_speed=touch_fast_mm * 1e-3,
-                             touch_clearance=touch_clearance_mm * 1e-3)
+                             touch_clearance=touch_clearance_mm * 1e-3, poses=poses, pose_tilt_deg=pose_tilt_deg)
     if touch and len([s for s in box_mm.replace(" ", ",").split(",") if s]) == 1:
         # the default box reaches down the tool axis to the touch's deepest point
-        plan0 = idf.make_plan(scn, idf.IdentifyConfig(**{**cfg.__dict__, "touch": False,
+        plan0 = idf.make_plan(scn, idf.IdentifyConfig(**{**cfg.__dict__, "touch": False, "poses": False,
                                                          "box_lo": (-9.0,) * 3, "box_hi": (9.0,) * 3}), kin, dt)
         h0 = scn.path.start_height
         deep = kin.tcp_pose(plan0.q0)[0] + (h0 + cfg.touch_max_extra + 0.002) * kin.tcp_pose(plan0.q0)[1][:, 2]
@@ -201,7 +207,7 @@ def _rtde_backend(scn, host: str, cfg, kin, dry_run: bool):
     p = params_from_scenario(scn, host, dry_run=dry_run, echo=echo)
     p = replace(p, safety=replace(p.safety, workspace_lo=tuple(cfg.box_lo), workspace_hi=tuple(cfg.box_hi),
                                   max_joint_speed=float(cfg.max_joint_speed)))
-    return RTDEBackend(p, kinematics=kin, tool=tool_params_for(scn.grinder.tool_mass))
+    return RTDEBackend(p, kinematics=kin, tool=tool_params_for(scn.grinder.tool_mass, scn.grinder.tool_com))
 
 
 def _print_summary(s: dict, out: Path) -> None:
@@ -213,6 +219,10 @@ def _print_summary(s: dict, out: Path) -> None:
         t.add_row("force noise std (N), x y z", " ".join(f"{v:.3g}" for v in se["noise"][:3]))
         t.add_row("torque noise std (N m), x y z", " ".join(f"{v:.3g}" for v in se["noise"][3:]))
         t.add_row("sensor sample rate (Hz) / bandwidth (Hz)", f"{se['sample_rate_hz']:.0f} / {se['bandwidth_hz']:.0f}")
+    if "tool" in s:
+        tl = s["tool"]
+        t.add_row("tool mass (kg)", f"{tl['mass']:.3f}")
+        t.add_row("tool centre of mass (mm, sensor frame), x y z", " ".join(f"{v:.1f}" for v in tl["com_mm"]))
     if "servo" in s:
         sv = s["servo"]
         t.add_row("delay (ms), mean of joints", f"{sv['delay_ms']:.1f}")

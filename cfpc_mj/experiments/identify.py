@@ -9,6 +9,9 @@ command sent after the reading, wrench, f_true):
 
 1. `rest`: the arm still at the start pose (the scenario's, above the nominal surface), the tool in free
    space: the sensor's noise, resolution, bias, drift, sample rate and spectrum;
+   `poses` (unless turned off): the TCP lifted a little along the tool axis, the tool held still at a few
+   orientations tilted about the TCP: the tool's mass and centre of mass and the sensor's bias (the gravity
+   compensation parameters) from the mean reading at each;
 2. `servo`: small joint steps (every joint together, ramped at the joint-speed limit) then an exponential
    chirp of a few mrad, with the servoJ lookahead / gain of the scenario's robot profile (what the
    benchmark sends): delay and bandwidth per joint, and the ur-servoj model's delay and smoothing fitted
@@ -43,7 +46,7 @@ from cfpc_mj.scene.scenario import (
     Scenario,
 )
 
-PHASES = ("rest", "servo", "touch")
+PHASES = ("rest", "poses", "servo", "touch")
 
 
 class IdentifyError(CfpcError, ValueError):
@@ -60,7 +63,10 @@ class IdentifyConfig:
     max_joint_speed: rad/s of any command. box_lo / box_hi: TCP box (m, base frame) no command may leave.
     touch: do the touch phase; touch_speed / touch_fast_speed (m/s), touch_clearance (m above the nominal
     surface where the slow approach starts), touch_force (N: stop), touch_max_extra (m below the nominal
-    surface at most), touch_hold_s (s at the stop)."""
+    surface at most), touch_hold_s (s at the stop).
+    poses: do the poses phase; pose_tilt_deg: tilt of the tool about the TCP (deg; the poses tilt it about its
+    x and its y axis, each way); pose_lift: the TCP raised along the tool axis first (m); pose_settle_s /
+    pose_hold_s: s still at each pose before / while its reading is averaged."""
 
     rest_s: float = 4.0
     settle_s: float = 0.6
@@ -81,6 +87,11 @@ class IdentifyConfig:
     touch_force: float = 10.0
     touch_max_extra: float = 0.01
     touch_hold_s: float = 0.5
+    poses: bool = True
+    pose_tilt_deg: float = 30.0
+    pose_lift: float = 0.015
+    pose_settle_s: float = 0.4
+    pose_hold_s: float = 1.0
 
 
 #: Half-width of the default TCP box around the start pose (m); touch: down to its deepest point.
@@ -105,9 +116,10 @@ def start_pose(scn: Scenario, kin) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 @dataclass
 class Plan:
-    """The commands of the rest and servo phases (n x 6, one per tick), the named segments of the servo
-    phase ((name, first tick, end tick) in it), and the touch's joint-space line (q at depth 0 and at
-    its deepest point, the depths of its fast and slow parts)."""
+    """The commands of the rest, poses and servo phases (n x 6, one per tick; poses None: not done), the
+    named segments of the servo phase ((name, first tick, end tick) in it), the ticks of the poses phase
+    whose readings are averaged ((name, first, end) per pose), and the touch's joint-space line (q at depth
+    0 and at its deepest point, the depths of its fast and slow parts)."""
 
     q0: np.ndarray
     dt: float
@@ -117,6 +129,8 @@ class Plan:
     chirp_f1: float
     touch: dict | None = None
     notes: list[str] = field(default_factory=list)
+    poses: np.ndarray | None = None
+    pose_holds: list[tuple[str, int, int]] = field(default_factory=list)
 
 
 def make_plan(scn: Scenario, cfg: IdentifyConfig, kin, dt: float) -> Plan:
@@ -155,6 +169,8 @@ def make_plan(scn: Scenario, cfg: IdentifyConfig, kin, dt: float) -> Plan:
     add("end", np.repeat(q0[None], int(round(0.5 / dt)), axis=0))
     servo = np.vstack(rows)
     plan = Plan(q0=q0, dt=dt, rest=rest, servo=servo, segments=segs, chirp_f1=f1)
+    if cfg.poses:
+        plan.poses, plan.pose_holds = pose_plan(q0, cfg, kin, dt)
     if cfg.touch:
         from cfpc_mj.backends.sim import nominal_surface
 
@@ -169,6 +185,74 @@ def make_plan(scn: Scenario, cfg: IdentifyConfig, kin, dt: float) -> Plan:
         plan.touch = dict(q0=q0, q_end=q_end, d_fast=d_fast, d_max=d_max, h0=h0, z=z, p0=p0)
     check_plan(plan, cfg, kin)
     return plan
+
+
+def _rot(axis: int, angle: float) -> np.ndarray:
+    """Rotation by angle (rad) about the coordinate axis 0 (x), 1 (y) or 2 (z)."""
+    c, s = math.cos(angle), math.sin(angle)
+    i, j = [k for k in range(3) if k != axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R if axis != 1 else R.T  # about y the sine terms swap sign (z x x = y)
+
+
+def smooth_move(path: np.ndarray, vmax: float, dt: float) -> np.ndarray:
+    """Commands (one per tick, the first excluded) along a joint-space polyline `path` (k x 6, rad) with a
+    cosine time law: at rest at both ends, no joint faster than vmax (rad/s) on any tick. The polyline is
+    parameterised by its max-norm length, so a tick's largest joint step never exceeds the law's step."""
+    seg = np.max(np.abs(np.diff(path, axis=0)), axis=1)
+    s_knots = np.concatenate([[0.0], np.cumsum(seg)])
+    L = float(s_knots[-1])
+    if L == 0.0:
+        return np.zeros((0, path.shape[1]))
+    n = max(int(math.ceil(math.pi * L / (2.0 * vmax * dt))), 1)  # peak speed of the law: pi L / (2 n dt)
+    s = 0.5 * L * (1.0 - np.cos(math.pi * np.arange(1, n + 1) / n))
+    return np.column_stack([np.interp(s, s_knots, path[:, j]) for j in range(path.shape[1])])
+
+
+def pose_plan(q0: np.ndarray, cfg: IdentifyConfig, kin, dt: float) -> tuple[np.ndarray, list[tuple[str, int, int]]]:
+    """The poses phase: from q0 the TCP up the tool axis by pose_lift, then the tool tilted by
+    pose_tilt_deg about the TCP (about its own x, y, then -x, -y: gravity turns in the sensor frame both
+    ways about both axes, which separates the mass from the z bias and each centre-of-mass coordinate from
+    the torque biases), still at each for pose_settle_s + pose_hold_s, back to the lifted pose and down to
+    q0. Moves are inverse-kinematics waypoints every degree, joined by smooth_move at 80 % of the speed
+    limit. Returns the commands and the averaged ticks per pose ((name, first, end))."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    if not 5.0 <= cfg.pose_tilt_deg <= 45.0:
+        raise IdentifyError(f"pose tilt {cfg.pose_tilt_deg:g} deg: between 5 and 45 deg (a smaller tilt does not "
+                            "separate the tool's mass from the sensor's bias)")
+    p0, R0 = (np.array(x) for x in kin.tcp_pose(q0))
+    p_up = p0 - cfg.pose_lift * R0[:, 2]  # the tool axis points into the part
+    th = math.radians(cfg.pose_tilt_deg)
+    poses = [("level", R0), ("tilt +x", R0 @ _rot(0, th)), ("tilt +y", R0 @ _rot(1, th)),
+             ("tilt -x", R0 @ _rot(0, -th)), ("tilt -y", R0 @ _rot(1, -th))]
+    vmax = 0.8 * cfg.max_joint_speed
+    n_settle, n_hold = int(round(cfg.pose_settle_s / dt)), int(round(cfg.pose_hold_s / dt))
+    rows: list[np.ndarray] = []
+    holds: list[tuple[str, int, int]] = []
+    q, p, R = q0.copy(), p0, R0
+
+    def move_to(p1: np.ndarray, R1: np.ndarray) -> None:
+        nonlocal q, p, R
+        ang = float(np.linalg.norm(Rotation.from_matrix(R.T @ R1).as_rotvec()))
+        k = max(int(math.ceil(math.degrees(ang))), int(math.ceil(float(np.linalg.norm(p1 - p)) / 0.002)), 1)
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([R, R1])))
+        path = [q]
+        for a in np.arange(1, k + 1) / k:
+            path.append(kin.solve_ik(path[-1], p + a * (p1 - p), slerp([a]).as_matrix()[0]))
+        rows.append(smooth_move(np.array(path), vmax, dt))
+        q, p, R = path[-1], p1, R1
+
+    for name, R1 in poses:
+        move_to(p_up, R1)
+        start = sum(len(r) for r in rows)
+        rows.append(np.repeat(q[None], n_settle + n_hold, axis=0))
+        holds.append((name, start + n_settle, start + n_settle + n_hold))
+    move_to(p_up, R0)
+    move_to(p0, R0)
+    rows.append(np.repeat(q0[None], n_settle, axis=0))
+    return np.vstack(rows), holds
 
 
 def touch_q(plan: Plan, depth: float) -> np.ndarray:
@@ -186,11 +270,13 @@ def check_plan(plan: Plan, cfg: IdentifyConfig, kin) -> None:
     if np.any(p0 < lo) or np.any(p0 > hi):
         raise IdentifyError(f"the start pose's TCP {np.round(p0, 4).tolist()} m is outside the box "
                             f"{np.round(lo, 4).tolist()} .. {np.round(hi, 4).tolist()} m")
-    allq = np.vstack([plan.rest, plan.servo])
+    allq = np.vstack([plan.rest] + ([plan.poses] if plan.poses is not None else []) + [plan.servo])
     speed = float(np.max(np.abs(np.diff(np.vstack([plan.q0[None], allq]), axis=0)))) / plan.dt
     if speed > cfg.max_joint_speed:
         raise IdentifyError(f"the excitation needs {speed:.3f} rad/s, over --max-joint-speed {cfg.max_joint_speed:g}")
     pts = [kin.tcp_pose(q)[0] for q in plan.servo[::5]]
+    if plan.poses is not None:
+        pts += [kin.tcp_pose(q)[0] for q in plan.poses[::5]]
     if plan.touch is not None:
         pts += [kin.tcp_pose(touch_q(plan, d))[0] for d in np.linspace(0, plan.touch["d_max"], 20)]
         if max(cfg.touch_fast_speed, cfg.touch_speed) * plan.dt / plan.touch["d_max"] * float(
@@ -218,6 +304,10 @@ def plan_text(plan: Plan, cfg: IdentifyConfig, scn: Scenario) -> list[str]:
              f"box {np.round(cfg.box_lo, 4).tolist()} .. {np.round(cfg.box_hi, 4).tolist()} m; joint speed at most "
              f"{cfg.max_joint_speed:g} rad/s",
              f"1. rest: {len(plan.rest) * dt:.1f} s still at q0 (sensor noise, resolution, bias, drift, spectrum)",
+             (f"   poses: the TCP {cfg.pose_lift * 1e3:g} mm up the tool axis, the tool tilted "
+              f"{cfg.pose_tilt_deg:g} deg about the TCP (+x, +y, -x, -y) and level, "
+              f"{cfg.pose_settle_s + cfg.pose_hold_s:g} s still at each (tool mass, centre of mass, bias); "
+              f"{len(plan.poses) * dt:.1f} s in all" if plan.poses is not None else "   poses: not asked for"),
              f"2. servo: {cfg.n_steps} x steps of +-{cfg.step_mrad:g} mrad on every joint (signs "
              f"{JOINT_SIGNS.astype(int).tolist()}), held {cfg.step_hold_s:g} s; chirp {cfg.chirp_f0:g}-"
              f"{plan.chirp_f1:g} Hz over {cfg.chirp_s:g} s, at most {cfg.chirp_mrad:g} mrad; "
@@ -302,7 +392,9 @@ def run_procedure(backend, plan: Plan, cfg: IdentifyConfig, kin, echo: Callable[
         settle = Recording()
         for _ in range(int(round(cfg.settle_s / plan.dt))):  # not recorded: the arm comes to rest
             tick(settle, plan.q0)
-        for phase, cmds in (("rest", plan.rest), ("servo", plan.servo)):
+        for phase, cmds in (("rest", plan.rest), ("poses", plan.poses), ("servo", plan.servo)):
+            if cmds is None:
+                continue
             echo(f"{phase}: {len(cmds) * plan.dt:.1f} s")
             rec = out.recordings[phase] = Recording()
             for c in cmds:
@@ -392,8 +484,9 @@ def held_sample_rate(t: np.ndarray, wrench: np.ndarray, control_rate: float, min
     return float(control_rate * (1.0 - np.count_nonzero(same & one) / np.count_nonzero(one)))
 
 
-def analyse_rest(a: dict[str, np.ndarray], control_rate: float, tool_mass: float | None, kin) -> dict:
-    from cfpc_mj.robot.estimator import GravityCompensator, tool_params_for
+def analyse_rest(a: dict[str, np.ndarray], control_rate: float, tool, kin) -> dict:
+    """The sensor at rest; its bias with `tool` (ToolParams: the scenario's, as the loop would compensate)."""
+    from cfpc_mj.robot.estimator import GravityCompensator
 
     res = fit.sensor_at_rest(a["t"], a["wrench"], control_rate)
     rate = held_sample_rate(a["t"], a["wrench"], control_rate)
@@ -402,10 +495,30 @@ def analyse_rest(a: dict[str, np.ndarray], control_rate: float, tool_mass: float
         scale = rate / res["sample_rate_hz"]
         res.update(sample_rate_hz=rate, bandwidth_hz=res["bandwidth_hz"] * scale,
                    psd_f=np.asarray(res["psd_f"]) * scale)
-    comp = GravityCompensator(tool_params_for(tool_mass))
+    comp = GravityCompensator(tool)
     R = kin.sensor_rotation(a["q"][0])
     means = np.array([ax["mean"] for ax in res["axes"]])
     res["bias"] = (means + comp.gravity_wrench(R)).tolist()  # the reading less the tool's weight
+    return res
+
+
+def analyse_poses(a: dict[str, np.ndarray], plan: Plan, kin) -> dict | None:
+    """The tool's load from the poses phase: per pose the mean raw reading over its held ticks and the sensor's
+    rotation at the mean measured joints there; fit.fit_tool_load. None if it cannot be fitted."""
+    from cfpc_mj.robot.estimator import GRAVITY_Z
+
+    R, W, names = [], [], []
+    for name, i0, i1 in plan.pose_holds:
+        if i1 > len(a["t"]) or i1 - i0 < 5:
+            continue
+        idx = np.arange(i0, i1)
+        R.append(kin.sensor_rotation(np.mean(a["q"][idx], axis=0)))
+        W.append(np.mean(a["wrench"][idx], axis=0))
+        names.append(name)
+    res = fit.fit_tool_load(R, W, GRAVITY_Z)
+    if res is None:
+        return None
+    res.update(names=names, mean_wrench=np.array(W), R_ws=np.array(R))
     return res
 
 
@@ -500,8 +613,10 @@ def nearest_sensor(noise_force: float) -> str:
 
 
 def world_sections(scn: Scenario, rest: dict | None, servo: dict | None, touch: dict | None,
-                   plan: Plan) -> tuple[dict, list[str]]:
-    """The world file's sections from what was identified, and notes."""
+                   plan: Plan, poses: dict | None = None) -> tuple[dict, list[str]]:
+    """The world file's sections from what was identified, and notes. With the poses fitted, the sensor's
+    bias is the fit's (its reading less the identified tool's weight) and `tool:` holds the tool's mass and
+    centre of mass."""
     world: dict = {}
     notes: list[str] = []
     if servo is not None:
@@ -531,6 +646,14 @@ def world_sections(scn: Scenario, rest: dict | None, servo: dict | None, touch: 
             bandwidth_hz=_r(rest["bandwidth_hz"]),
             sample_rate_hz=_r(0.0 if rate > 0.97 * ctrl else round(rate, 1)),
             lag_ticks=scn.sensor.lag_ticks)
+    if poses is not None:
+        if "sensor" in world:
+            world["sensor"].update(bias_force=[_r(x) for x in poses["bias"][:3]],
+                                   bias_torque=[_r(x) for x in poses["bias"][3:]])
+        world["tool"] = dict(mass=_r(poses["mass"], 4), com=[round(float(x), 5) for x in poses["com"]])
+        if poses["cond"] < 0.05:
+            notes.append(f"the poses barely turn gravity in the sensor frame (design {poses['cond']:.3f} of its "
+                         "best): the tool's figures are poorly determined; a larger --pose-tilt-deg helps")
     if touch is not None and math.isfinite(touch.get("k", float("nan"))) and touch["k"] > 0:
         world["surface"] = dict(k_e=_r(touch["k"]))
     return world, notes
@@ -558,6 +681,8 @@ def save_recordings(out: Outcome, plan: Plan, out_dir: Path) -> list[Path]:
         extra = {}
         if phase == "servo":
             extra["segments"] = np.array(json.dumps(plan.segments))
+        if phase == "poses":
+            extra["holds"] = np.array(json.dumps(plan.pose_holds))
         np.savez_compressed(buf, **arr, complete=np.array(phase in out.complete), dt=np.array(plan.dt),
                             q0=plan.q0, **extra)
         paths.append(atomic_write_bytes(out_dir / f"{phase}.npz", buf.getvalue()))
@@ -575,20 +700,31 @@ class Identified:
     world: dict
     notes: list[str]
     profile_figures: dict | None
+    poses: dict | None = None
 
 
 def analyse(out: Outcome, plan: Plan, cfg: IdentifyConfig, scn: Scenario, kin,
             profile_figures: bool = True) -> Identified:
     """Fit every phase that ran to its end."""
-    rest = servo = touch = None
+    from cfpc_mj.robot.estimator import tool_params_for
+
+    rest = servo = touch = poses = None
     if "rest" in out.complete:
-        rest = analyse_rest(out.recordings["rest"].arrays(), 1.0 / plan.dt, scn.grinder.tool_mass, kin)
+        rest = analyse_rest(out.recordings["rest"].arrays(), 1.0 / plan.dt,
+                            tool_params_for(scn.grinder.tool_mass, scn.grinder.tool_com), kin)
+    if "poses" in out.complete:
+        poses = analyse_poses(out.recordings["poses"].arrays(), plan, kin)
     if "servo" in out.complete:
-        servo = analyse_servo(out.recordings["servo"].arrays(), plan, scn)
+        # the ideal arm the servo model is fitted against carries the identified tool (its inertia and
+        # weight change the arm's own response: a 2.1 kg tool read as the 1.35 kg grinder put 0.8 ms of
+        # the arm's dynamics into the fitted transport delay)
+        ideal_scn = scn if poses is None else type(scn).model_validate({**scn.model_dump(), "grinder": {
+            **scn.grinder.model_dump(), "tool_mass": poses["mass"], "tool_com": tuple(poses["com"])}})
+        servo = analyse_servo(out.recordings["servo"].arrays(), plan, ideal_scn)
     if "touch" in out.complete:
         nf = float(np.mean([rest["axes"][j]["noise"] for j in range(3)])) if rest else None
         touch = analyse_touch(out.recordings["touch"].arrays(), plan, out.touch_info, cfg, kin, nf)
-    world, notes = world_sections(scn, rest, servo, touch, plan)
+    world, notes = world_sections(scn, rest, servo, touch, plan, poses)
     figs = None
     if profile_figures and "robot" in world:
         from cfpc_mj.analysis.servo_response import servo_response, world_scenario
@@ -596,7 +732,7 @@ def analyse(out: Outcome, plan: Plan, cfg: IdentifyConfig, scn: Scenario, kin,
         w = world_scenario(robot=world["robot"], control_rate=1.0 / plan.dt)
         sr = servo_response(w)
         figs = dict(delay_ms=sr.delay_ms, bandwidth_hz=sr.bandwidth_hz, sine_delay_ms=sr.sine_delay_ms)
-    return Identified(rest, servo, touch, world, notes, figs)
+    return Identified(rest, servo, touch, world, notes, figs, poses)
 
 
 def world_yaml(ident: Identified, out: Outcome, scn: Scenario) -> str:
@@ -610,7 +746,8 @@ def world_yaml(ident: Identified, out: Outcome, scn: Scenario) -> str:
     }
     head = ("# World profile identified by `cfpc-bench identify` (docs/identify.md).\n"
             "# Use it in a scenario: `robot: {profile: THIS_FILE}` / `sensor: {profile: THIS_FILE}`,\n"
-            "# or the whole world (robot, sensor, part stiffness): cfpc_mj.scene.scenario.apply_world.\n")
+            "# or the whole world (robot, sensor, tool load, part stiffness): `run --world THIS_FILE`\n"
+            "# (cfpc_mj.scene.scenario.apply_world).\n")
     return head + yaml.safe_dump(doc, sort_keys=False)
 
 
@@ -632,6 +769,12 @@ def summary(ident: Identified) -> dict:
                           bandwidth_hz=float(np.nanmean(sv["bandwidth_joint_hz"])),
                           model_delay_ms=sf.delay_s * 1e3, model_tau_ms=sf.tau_s * 1e3,
                           model_rel_rms=sf.rel_rms, model_per_joint_ms=[(a * 1e3, b * 1e3) for a, b in sf.per_joint])
+    if ident.poses is not None:
+        ps = ident.poses
+        s["tool"] = dict(mass=ps["mass"], mass_se=ps["mass_se"], com_mm=[x * 1e3 for x in ps["com"]],
+                         com_se_mm=[x * 1e3 for x in ps["com_se"]], bias=ps["bias"], bias_se=ps["bias_se"],
+                         rms_force=ps["rms_force"], rms_torque=ps["rms_torque"], cond=ps["cond"],
+                         n_poses=ps["n_poses"])
     if ident.touch is not None:
         tc = ident.touch
         s["touch"] = dict(k=tc["k"], k_se=tc["k_se"], surface_offset_mm=tc["surface_offset"] * 1e3,
@@ -681,6 +824,8 @@ def _plots(out_dir: Path, ident: Identified) -> list[Path]:
     from cfpc_mj.outputs import atomic_savefig
 
     paths = []
+    if ident.poses is not None:
+        paths.append(_tool_plot(out_dir, ident.poses, plt))
     if ident.rest is not None and len(ident.rest["psd_f"]):
         r = ident.rest
         fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -742,8 +887,56 @@ def _plots(out_dir: Path, ident: Identified) -> list[Path]:
     return paths
 
 
+def _tool_plot(out_dir: Path, ps: dict, plt) -> Path:
+    """Measured mean reading per pose against the fitted model's, each axis."""
+    from cfpc_mj.outputs import atomic_savefig
+    from cfpc_mj.robot.estimator import GravityCompensator, ToolParams
+
+    comp = GravityCompensator(ToolParams(mass=ps["mass"], com=tuple(ps["com"])))
+    model = np.array([np.asarray(ps["bias"]) - comp.gravity_wrench(np.ascontiguousarray(R)) for R in ps["R_ws"]])
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    x = np.arange(len(ps["names"]))
+    for ax, sl, unit in ((axes[0], slice(0, 3), "N"), (axes[1], slice(3, 6), "N m")):
+        for j, lab in zip(range(sl.start, sl.stop), ("x", "y", "z"), strict=True):
+            ax.plot(x, ps["mean_wrench"][:, j], "o", label=f"{'F' if unit == 'N' else 'T'}{lab} measured")
+            ax.plot(x, model[:, j], "k_", ms=14)
+        ax.set_xticks(x, ps["names"], rotation=20)
+        ax.set_ylabel(unit)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_title("force per pose (bars: fit)")
+    axes[1].set_title("torque per pose (bars: fit)")
+    fig.tight_layout()
+    path = atomic_savefig(fig, out_dir / "tool_fit.png")
+    plt.close(fig)
+    return path
+
+
 def _fmt(x: float, nd: int = 3) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{x:.{nd}g}"
+
+
+def tool_md(ps: dict, scn: Scenario, plot: bool) -> list[str]:
+    """identify.md's section on the tool's load (the poses phase)."""
+    from cfpc_mj.robot.estimator import tool_params_for
+
+    nominal = tool_params_for(scn.grinder.tool_mass, scn.grinder.tool_com)
+    rows = [("mass (kg)", ps["mass"], ps["mass_se"], nominal.mass, 1.0)]
+    rows += [(f"centre of mass {a} (mm)", c, se, cn, 1e3)
+             for a, c, se, cn in zip("xyz", ps["com"], ps["com_se"], nominal.com, strict=True)]
+    L = ["## Tool load (gravity compensation)", "",
+         f"{ps['n_poses']} poses ({', '.join(ps['names'])}); the mean raw reading at each against "
+         "reading = bias - [m g; c x m g] (sensor frame). Residual rms "
+         f"{_fmt(ps['rms_force'], 2)} N, {_fmt(ps['rms_torque'], 2)} N m; the poses' design "
+         f"{ps['cond']:.2f} of its best (a small number: gravity barely turned).", "",
+         "| figure | identified | ±1σ | confidence | the scenario's tool |", "|---|---|---|---|---|"]
+    for name, v, se, vn, k in rows:
+        rel = se / max(abs(v), 0.005 if k == 1e3 else 1e-9)  # a centre of mass near 0: against 5 mm
+        L.append(f"| {name} | {_fmt(v * k, 4)} | {_fmt(se * k, 2)} | {fit.confidence(rel)} | {_fmt(vn * k, 4)} |")
+    L += ["", "Bias at the poses (N, N m): " + ", ".join(_fmt(b, 3) for b in ps["bias"]) + ".", ""]
+    if plot:
+        L += ["![tool fit](tool_fit.png)", ""]
+    return L
 
 
 def report_md(out: Outcome, plan: Plan, cfg: IdentifyConfig, scn: Scenario, ident: Identified | None,
@@ -774,7 +967,8 @@ def report_md(out: Outcome, plan: Plan, cfg: IdentifyConfig, scn: Scenario, iden
             n_eff = max(r["n_samples"] / corr, 2)
             se = ax["noise"] / math.sqrt(2 * n_eff)
             slope_sig = abs(ax["slope"]) > 3 * ax["slope_se"]
-            L.append(f"| {nm} | {_fmt(ax['noise'])} | {fit._conf(se / max(ax['noise'], 1e-12))} (±{_fmt(se, 2)}) | "
+            conf = fit.confidence(se / max(ax["noise"], 1e-12))
+            L.append(f"| {nm} | {_fmt(ax['noise'])} | {conf} (±{_fmt(se, 2)}) | "
                      f"{_fmt(ax['quant'])} ({ax['quant_consistency']:.0%} of changes whole steps) | "
                      f"{_fmt(r['bias'][j])} | {_fmt(ax['slope'])} ± {_fmt(ax['slope_se'], 2)}"
                      f"{'' if slope_sig else ' (not significant)'} | {_fmt(ax['walk'])} (low) |")
@@ -784,6 +978,8 @@ def report_md(out: Outcome, plan: Plan, cfg: IdentifyConfig, scn: Scenario, iden
         L += ["", "Against the built-in sensor profiles (force noise std): " + ", ".join(
             f"{k} {v['noise_force']:g} N" for k, v in SENSOR_PROFILES.items()) +
             f"; measured {nf:.3g} N, nearest `{nearest_sensor(nf)}`.", ""]
+    if ident.poses is not None:
+        L += tool_md(ident.poses, scn, "tool_fit.png" in names)
     if ident.servo is not None:
         sv = ident.servo
         sf = sv["fit"]
@@ -798,12 +994,13 @@ def report_md(out: Outcome, plan: Plan, cfg: IdentifyConfig, scn: Scenario, iden
         dm = float(np.nanmean(sv["delay_joint_s"])) * 1e3
         bm = float(np.nanmean(sv["bandwidth_joint_hz"]))
         L += ["", f"Mean delay {dm:.1f} ms (half of a step; confidence "
-              f"{fit._conf(float(np.nanstd(sv['delay_joint_s'])) * 1e3 / max(dm, 1e-9))}), mean bandwidth {bm:.1f} Hz "
-              f"(confidence {fit._conf(float(np.nanstd(sv['bandwidth_joint_hz'])) / max(bm, 1e-9))}).", "",
+              f"{fit.confidence(float(np.nanstd(sv['delay_joint_s'])) * 1e3 / max(dm, 1e-9))}), "
+              f"mean bandwidth {bm:.1f} Hz "
+              f"(confidence {fit.confidence(float(np.nanstd(sv['bandwidth_joint_hz'])) / max(bm, 1e-9))}).", "",
               f"ur-servoj model on the simulated ideal arm: transport delay **{sf.delay_s * 1e3:.1f} ms** "
               f"(±{sf.delay_sigma * 1e3:.1f} over joints), smoothing tau **{sf.tau_s * 1e3:.1f} ms** "
               f"(±{sf.tau_sigma * 1e3:.1f}); residual {sf.rel_rms:.1%} of the signal "
-              f"(confidence {fit._conf(sf.rel_rms)}).", ""]
+              f"(confidence {fit.confidence(sf.rel_rms)}).", ""]
         if "servo_fit.png" in names:
             L += ["![servo fit](servo_fit.png)", ""]
         if ident.profile_figures:
@@ -818,7 +1015,8 @@ def report_md(out: Outcome, plan: Plan, cfg: IdentifyConfig, scn: Scenario, iden
         tc = ident.touch
         L += ["## Touch", "",
               f"Stop: {tc['stop_reason']}. Contact stiffness **{_fmt(tc['k'], 4)} N/m** ± {_fmt(tc['k_se'], 2)} "
-              f"(confidence {fit._conf(tc['k_se'] / abs(tc['k'])) if math.isfinite(tc['k']) else 'n/a'}; {tc['n']} "
+              f"(confidence {fit.confidence(tc['k_se'] / abs(tc['k'])) if math.isfinite(tc['k']) else 'n/a'}; "
+              f"{tc['n']} "
               f"samples in contact); surface {_fmt(tc['surface_offset'] * 1e3)} mm from the nominal "
               f"along its normal (± {_fmt(tc['d0_se'] * 1e3, 2)} mm; scenario `{scn.name}` says "
               f"{scn.surface.offset * 1e3:g} mm, k_e {scn.surface.k_e:g} N/m).", ""]

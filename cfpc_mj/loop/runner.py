@@ -455,7 +455,8 @@ def run(
     backend = backend or SimBackend(scn)
     try:
         loop = ControlLoop(scn, ctrl, profile, backend, kalman or kalman_for(scn),
-                           tool or tool_params_for(scn.grinder.tool_mass), kinematics or kinematics_for(scn))
+                           tool or tool_params_for(scn.grinder.tool_mass, scn.grinder.tool_com),
+                           kinematics or kinematics_for(scn))
     except BaseException:
         backend.close()
         raise

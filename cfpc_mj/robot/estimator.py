@@ -26,11 +26,15 @@ class ToolParams:
     com: tuple[float, float, float] = (0.00118338, 0.0, 0.07122988)
 
 
-def tool_params_for(tool_mass: float | None) -> ToolParams:
-    """The tool-side load of a scenario's tool: the shipped grinder (None), or the grinder with its
-    tool body made heavier to `tool_mass` kg (cfpc_mj.scene.model: the extra mass sits at the tool
-    body's centre of mass, 62.174 mm from the sensor along its z)."""
+def tool_params_for(tool_mass: float | None, tool_com: tuple[float, float, float] | None = None) -> ToolParams:
+    """The tool-side load of a scenario's tool (grinder.tool_mass, grinder.tool_com): the shipped grinder
+    (both None), the grinder with its tool body made heavier to `tool_mass` kg (cfpc_mj.scene.model: the
+    extra mass sits at the tool body's centre of mass, 62.174 mm from the sensor along its z), or, with
+    `tool_com` (m, sensor frame), that centre of mass (and tool_mass, or the grinder's mass)."""
     base = ToolParams()
+    if tool_com is not None:
+        return ToolParams(mass=float(base.mass if tool_mass is None else tool_mass),
+                          com=(float(tool_com[0]), float(tool_com[1]), float(tool_com[2])))
     if tool_mass is None:
         return base
     extra = tool_mass - base.mass

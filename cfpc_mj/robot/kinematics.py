@@ -241,8 +241,8 @@ def _dls_step(J: np.ndarray, H: np.ndarray, q: np.ndarray, p_des: np.ndarray, R_
 
 
 def kinematics_for(scn) -> Kinematics:
-    """Pinocchio kinematics of a scenario's arm and tool (robot.arm, grinder.tool_mass: the same MJCF the
-    simulation runs)."""
-    if scn.robot.arm == "ur5e" and scn.grinder.tool_mass is None:
+    """Pinocchio kinematics of a scenario's arm and tool (robot.arm, grinder.tool_mass / tool_com: the same
+    MJCF the simulation runs)."""
+    if scn.robot.arm == "ur5e" and scn.grinder.tool_mass is None and scn.grinder.tool_com is None:
         return Kinematics()
-    return Kinematics(scene_model.robot_xml(scn.robot.arm, scn.grinder.tool_mass))
+    return Kinematics(scene_model.robot_xml(scn.robot.arm, scn.grinder.tool_mass, scn.grinder.tool_com))

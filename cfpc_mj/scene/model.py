@@ -62,12 +62,15 @@ class PhysicsOptions:
     timestep: float = 0.001
 
 
-def _robot(arm_name: str = "ur5e", tool_mass: float | None = None) -> mjcf.RootElement:
+def _robot(arm_name: str = "ur5e", tool_mass: float | None = None,
+           tool_com: tuple[float, float, float] | None = None) -> mjcf.RootElement:
     if arm_name not in ARMS:
         raise ValueError(f"unknown arm {arm_name!r}; known: {', '.join(ARMS)}")
     arm = mjcf.from_path(str(arm_file(arm_name)))
     tool = mjcf.from_path(str(assets_dir() / "grinder.xml"))
-    if tool_mass is not None:
+    if tool_com is not None:
+        _set_tool_load(tool, GRINDER_TOOL_MASS if tool_mass is None else tool_mass, tool_com)
+    elif tool_mass is not None:
         _add_tool_mass(tool, tool_mass - GRINDER_TOOL_MASS)
     arm.find("site", "attachment_site").attach(tool)
     # the arm's `home` key knows six joints; the tool adds the spindle (at rest in the key)
@@ -88,14 +91,35 @@ def _add_tool_mass(tool: mjcf.RootElement, extra: float) -> None:
     inertial.diaginertia = [x * scale for x in inertial.diaginertia]
 
 
-def robot_xml(arm: str = "ur5e", tool_mass: float | None = None) -> str:
+def _set_tool_load(tool: mjcf.RootElement, mass: float, com: tuple[float, float, float]) -> None:
+    """A tool side of `mass` kg with its centre of mass at `com` (m, sensor frame = the tool body's frame:
+    the `ft_sensor` site sits at its origin): the tool body's mass and centre of mass are set so that it and
+    the disc (unchanged) together have them; its inertia is scaled with its mass."""
+    body = tool.find("body", TOOL_MASS_BODY)
+    disc = tool.find("body", "disc")
+    m_d = float(disc.inertial.mass)
+    c_d = [float(a) + float(b) for a, b in zip(disc.pos, disc.inertial.pos, strict=True)]
+    m_t = mass - m_d
+    if m_t < 0.05:
+        raise ValueError(f"tool mass {mass:g} kg: at least {m_d + 0.05:.2f} kg (the disc and the sensor's tool side)")
+    inertial = body.inertial
+    scale = m_t / inertial.mass
+    inertial.mass = m_t
+    inertial.pos = [(mass * c - m_d * cd) / m_t for c, cd in zip(com, c_d, strict=True)]
+    inertial.diaginertia = [x * scale for x in inertial.diaginertia]
+
+
+def robot_xml(arm: str = "ur5e", tool_mass: float | None = None,
+              tool_com: tuple[float, float, float] | None = None) -> str:
     """MJCF of the arm with sensor and tool (no workpiece): what kinematics and Pinocchio use.
-    arm: one of ARMS; tool_mass: kg on the tool side of the sensor (None: the shipped grinder)."""
-    return _robot(arm, tool_mass).to_xml_string()
+    arm: one of ARMS; tool_mass: kg on the tool side of the sensor (None: the shipped grinder); tool_com: its
+    centre of mass (m, sensor frame; None: the grinder's, a heavier tool's extra mass at the tool body's)."""
+    return _robot(arm, tool_mass, tool_com).to_xml_string()
 
 
 def scene_xml(true_surface: Surface, k_e: float, c_e: float, friction: float,
-              options: PhysicsOptions = PhysicsOptions(), arm: str = "ur5e", tool_mass: float | None = None) -> str:
+              options: PhysicsOptions = PhysicsOptions(), arm: str = "ur5e", tool_mass: float | None = None,
+              tool_com: tuple[float, float, float] | None = None) -> str:
     """MJCF of the full cell: robot, floor, light and the compliant workpiece on its true location."""
     scene = mjcf.RootElement(model=f"cfpc_{true_surface.kind}")
     scene.option.timestep = options.timestep
@@ -105,6 +129,6 @@ def scene_xml(true_surface: Surface, k_e: float, c_e: float, friction: float,
     scene.worldbody.add("light", pos=[0, 0, 2.0], dir=[0, 0, -1], directional=True)
     scene.worldbody.add("geom", name="floor", type="plane", size=[1.5, 1.5, 0.05],
                         rgba=[0.3, 0.32, 0.35, 1], contype=0, conaffinity=0)
-    scene.worldbody.attach(_robot(arm, tool_mass))
+    scene.worldbody.attach(_robot(arm, tool_mass, tool_com))
     add_workpiece(scene.worldbody, true_surface, k_e=k_e, c_e=c_e, friction=friction)
     return scene.to_xml_string()

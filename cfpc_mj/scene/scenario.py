@@ -131,9 +131,12 @@ SENSOR_PROFILE_NAMES = tuple(SENSOR_PROFILES)
 
 
 #: The sections a world file (`cfpc-bench identify`'s world.yaml, `emulate --world`) may hold: `robot:` and
-#: `sensor:` (whole profiles, as a scenario's sections), `surface:` (only the part's stiffness and damping).
-WORLD_SECTIONS = ("robot", "sensor", "surface")
+#: `sensor:` (whole profiles, as a scenario's sections), `surface:` (only the part's stiffness and damping),
+#: `tool:` (the load on the F/T sensor: `mass` kg and `com` m in the sensor frame, the scenario's
+#: grinder.tool_mass / grinder.tool_com).
+WORLD_SECTIONS = ("robot", "sensor", "surface", "tool")
 WORLD_SURFACE_FIELDS = ("k_e", "damping")
+WORLD_TOOL_FIELDS = ("mass", "com")
 
 
 def _is_world_path(name: object) -> bool:
@@ -165,6 +168,10 @@ def load_world(path: str | Path, base_dir: str | Path | None = None) -> dict[str
     if bad:
         raise ScenarioError(f"{p}: `surface:` of a world file may set only {', '.join(WORLD_SURFACE_FIELDS)}, "
                             f"got {sorted(bad)}")
+    bad = set(raw.get("tool") or {}) - set(WORLD_TOOL_FIELDS)
+    if bad:
+        raise ScenarioError(f"{p}: `tool:` of a world file may set only {', '.join(WORLD_TOOL_FIELDS)}, "
+                            f"got {sorted(bad)}")
     for k in ("robot", "sensor"):  # a profile file naming another profile file: not followed
         if isinstance(raw.get(k), dict) and _is_world_path(raw[k].get("profile")):
             raise ScenarioError(f"{p}: `{k}.profile` must name a built-in profile, not another file")
@@ -173,7 +180,9 @@ def load_world(path: str | Path, base_dir: str | Path | None = None) -> dict[str
 
 def apply_world(scn: Scenario, path: str | Path) -> Scenario:
     """The scenario in the world of a world file (`run --world FILE`): its `robot:` and `sensor:`
-    sections replace the scenario's, its `surface:` k_e / damping override the scenario's surface.
+    sections replace the scenario's, its `surface:` k_e / damping override the scenario's surface, its
+    `tool:` mass / com set the scenario's grinder.tool_mass / tool_com (the simulated tool and the gravity
+    compensation; a `tool:` without `com` keeps the grinder's model of where extra mass sits).
     Raises ScenarioError (one line) when the file is not a world profile or does not fit the scenario."""
     world = load_world(path)
     d = scn.model_dump()
@@ -182,6 +191,10 @@ def apply_world(scn: Scenario, path: str | Path) -> Scenario:
             d[k] = dict(world[k])
     if world.get("surface"):
         d["surface"] = {**d["surface"], **world["surface"]}
+    if world.get("tool"):
+        t = world["tool"]
+        d["grinder"] = {**d["grinder"], "tool_mass": t.get("mass", d["grinder"].get("tool_mass")),
+                        "tool_com": t.get("com")}
     try:
         return Scenario.model_validate(d)
     except ValidationError as exc:
@@ -365,6 +378,17 @@ class GrinderCfg(_Strict):
                                     description="mass on the tool side of the F/T sensor (kg); None: the shipped "
                                                 "grinder's 1.35 kg; more is added to the tool body at its centre "
                                                 "of mass (e.g. a heavy flange-mounted actuator)")
+    tool_com: tuple[float, float, float] | None = Field(
+        None, description="centre of mass of everything on the tool side of the F/T sensor (m, sensor frame); "
+                          "None: the grinder's, with tool_mass's extra mass at the tool body's centre of mass. "
+                          "Set (e.g. by `cfpc-bench identify`'s `tool:` section of a world file): the simulated "
+                          "tool body is placed so that the tool side has it, and gravity compensation uses it")
+
+    @model_validator(mode="after")
+    def _tool_com_in_reach(self) -> GrinderCfg:
+        if self.tool_com is not None and max(abs(x) for x in self.tool_com) > 0.3:
+            raise ValueError(f"tool_com {list(self.tool_com)} m: each coordinate within 0.3 m of the sensor")
+        return self
 
 
 class SafetyCfg(_Strict):

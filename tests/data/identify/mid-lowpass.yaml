@@ -15,3 +15,7 @@ sensor:
   bandwidth_hz: 60.0
 surface:
   k_e: 40000.0
+# a heavier tool with its centre of mass off the axis (the grinder: 1.35 kg at (1.2, 0, 71.2) mm)
+tool:
+  mass: 2.1
+  com: [0.006, -0.004, 0.085]
