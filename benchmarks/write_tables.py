@@ -23,6 +23,7 @@ committed JSON file:
 - `surfaces-controllers` (docs/surfaces.md): benchmarks/baseline.json: the cells of complex, casting and
   blade, profile constant, every controller.
 - `facets-blade`, `facets-casting` (docs/surfaces.md): benchmarks/facets.json (benchmarks/bench_facets.py).
+- `speed-vs` (docs/speed.md): benchmarks/speed_vs.json (benchmarks/bench_speed_vs.py).
 - `gym-speed` (docs/gym.md): benchmarks/gym_speed.json (benchmarks/bench_gym.py).
 - `ray-speed` (docs/ray.md): benchmarks/ray_speed.json (benchmarks/bench_ray.py).
 - `robustness-headline`, `robustness-run` (docs/robustness.md): benchmarks/robustness/envelope.json
@@ -343,6 +344,24 @@ def speed_ceiling(data: dict) -> str:
             f"counts as physics above; against `mj_step` alone the control side is {vs_step}.")
 
 
+def speed_vs(data: dict) -> str:
+    """benchmarks/speed_vs.json (benchmarks/bench_speed_vs.py): this revision against the one before force mode."""
+    lines = ["| controller | rate | tick / mj_step | ratio | API µs a tick | ratio | control / physics ratio "
+             "| tick µs (not judged) | ratio | fastest rounds |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for c, by_rate in data["summary"].items():
+        for rate, row in by_rate.items():
+            ts, api, cp, tick = row["tick_over_mj_step"], row["api_us"], row["control_over_physics"], row["tick_us"]
+            lines.append(f"| {c} | {rate} Hz | {ts['old']:.2f} → {ts['new']:.2f} | **{ts['ratio']:.3f}** | "
+                         f"{api['old']:.2f} → {api['new']:.2f} | **{api['ratio']:.3f}** | {cp['ratio']:.3f} | "
+                         f"{tick['old']:.0f} → {tick['new']:.0f} | {tick['ratio']:.3f} | {tick['ratio_min']:.3f} |")
+    verdict = ("every judged ratio within the 5 % budget" if not data["regressions"]
+               else "over the 5 % budget: " + "; ".join(data["regressions"]))
+    return (f"`{data['head'][:7]}` against `{data['against'][:7]}` (the revision before the force-mode API), "
+            f"{data['scenario']}, {data['rounds']} alternating rounds, medians (ratio new / old, bold: judged; "
+            f"the last column the ratio of the fastest rounds' tick), Python {data['python']}, run "
+            f"{data['created'][:10]}: **{verdict}**.\n\n" + "\n".join(lines))
+
+
 def gym_speed(data: dict) -> str:
     reps = data["reps"]
     ratios, ticks = [r["ratio"] for r in reps], [r["run_tick"] for r in reps]
@@ -515,6 +534,7 @@ TABLES: dict[str, tuple[str, str, Callable[[dict], str]]] = {
     "speed-targets": ("docs/speed.md", "benchmarks/speed.json", speed_targets),
     "speed-ceiling": ("docs/speed.md", "benchmarks/speed.json", speed_ceiling),
     "speed-matrix": ("docs/speed.md", "benchmarks/baseline.json", speed_matrix),
+    "speed-vs": ("docs/speed.md", "benchmarks/speed_vs.json", speed_vs),
     "world-profiles": ("docs/world-profiles.md", "benchmarks/baseline.json", world_profiles),
     "world-profiles-summary": ("docs/world-profiles.md", "benchmarks/baseline.json", world_profiles_summary),
     "surfaces-controllers": ("docs/surfaces.md", "benchmarks/baseline.json", surfaces_controllers),
