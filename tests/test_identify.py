@@ -228,6 +228,10 @@ def test_identify_recovers_a_hidden_world_in_simulation(name, tmp_path, base, ki
     scn = load_scenario(scn_file)
     wy = yaml.safe_load(w.read_text())
     assert scn.robot.delay_cycles == wy["robot"]["delay_cycles"] and scn.robot.gain == wy["robot"]["gain"]
+    # the servoJ settings sent stay in the file (a run over RTDE sends them); the measured smoothing beside them
+    assert (wy["robot"]["lookahead_time"], wy["robot"]["gain"]) == (base.robot.lookahead_time, base.robot.gain)
+    assert scn.robot.smoothing_tau == wy["robot"]["servo_tau"]
+    assert abs(wy["robot"]["servo_tau"] * 1e3 / tr["tau_ms"] - 1) < 0.05
     assert scn.sensor.noise_force == wy["sensor"]["noise_force"] and scn.sensor.lag_ticks == 2
     whole = apply_world(base, w)
     assert whole.surface.k_e == wy["surface"]["k_e"] and whole.robot.servo == "ur-servoj"

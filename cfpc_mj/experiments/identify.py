@@ -623,7 +623,11 @@ def world_sections(scn: Scenario, rest: dict | None, servo: dict | None, touch: 
         sf = servo["fit"]
         cycle = max(scn.robot.cycle_hz, 1.0 / plan.dt)
         fields, n = fit.servoj_fields(sf.delay_s, sf.tau_s, cycle, scn.robot.lookahead_time)
-        notes += n
+        notes += [x for x in n if "rounded" in x]
+        # the servoJ settings identify sent stay what the profile sends; the measured smoothing is its own
+        # field (run --backend rtde --world sends what was measured with, the simulation smooths as measured)
+        fields.update(lookahead_time=scn.robot.lookahead_time, gain=scn.robot.gain,
+                      servo_tau=_r(min(max(sf.tau_s, 1e-4), 0.5)))
         if sf.delay_s < 0.5 / cycle and sf.tau_s < 0.002:
             fields = dict(servo="ideal", cycle_hz=float(cycle), delay_cycles=0,
                           lookahead_time=scn.robot.lookahead_time, gain=scn.robot.gain)
@@ -1025,8 +1029,9 @@ def report_md(out: Outcome, plan: Plan, cfg: IdentifyConfig, scn: Scenario, iden
     if ident.world:
         L += ["## world.yaml", "", "```yaml", *world_yaml(ident, out, scn).splitlines(), "```", ""]
         if "robot" in ident.world:
-            L += [f"The servoJ lookahead / gain in it give the fitted smoothing in the simulation's model; "
-                  f"identify sent lookahead {scn.robot.lookahead_time:g} s, gain {scn.robot.gain:g} to the robot.", ""]
+            L += [f"Its `lookahead_time` / `gain` are what identify sent to the robot "
+                  f"({scn.robot.lookahead_time:g} s, {scn.robot.gain:g}): a run over RTDE in this world sends "
+                  "the same; `servo_tau` is the smoothing measured with them, which the simulation uses.", ""]
         L += [f"Built-in robot profiles for comparison: {', '.join(ROBOT_PROFILES)}.", ""]
     if ident.notes:
         L += ["## Notes", ""] + [f"- {n}" for n in ident.notes] + [""]

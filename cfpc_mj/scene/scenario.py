@@ -332,7 +332,10 @@ class RobotCfg(_Strict):
     first-order smoothing with time constant tau = lookahead_time * sqrt(SERVOJ_GAIN_REF / gain)
     (tau = lookahead at URScript's default gain 300; a larger gain tracks more stiffly, as the time
     constant of a tracker whose gain is a stiffness goes as 1/sqrt(gain)), then the joint servo.
-    lookahead_time and gain are also what the RTDE backend sends with servoJ."""
+    lookahead_time and gain are also what the RTDE backend sends with servoJ. `servo_tau` (s), when set,
+    is the smoothing's time constant itself (a measured one: `cfpc-bench identify` writes it beside the
+    lookahead and gain it sent, so that a run over RTDE sends those and the simulation smooths as
+    measured); it holds for those settings only."""
 
     profile: Literal["ideal", "ur5-cb3", "ur5e", "ur10e"] = Field("ideal", description="named robot")
     arm: Literal["ur5e", "ur10e"] = Field("ur5e", description="arm model (assets/<arm>/<arm>.xml)")
@@ -341,6 +344,10 @@ class RobotCfg(_Strict):
     delay_cycles: int = Field(0, ge=0, le=20, description="transport delay (control-box cycles)")
     lookahead_time: float = Field(0.1, ge=0.03, le=0.2, description="servoJ lookahead_time (s)")
     gain: float = Field(300.0, ge=100, le=2000, description="servoJ gain (1)")
+    servo_tau: float | None = Field(None, gt=0, le=0.5,
+                                    description="ur-servoj smoothing time constant (s), measured at this "
+                                                "lookahead_time and gain; None: lookahead_time x "
+                                                "sqrt(300 / gain)")
     force_mode: ForceModeCfg = Field(default_factory=ForceModeCfg, description="the robot's force_mode law")
 
     @model_validator(mode="before")
@@ -355,7 +362,10 @@ class RobotCfg(_Strict):
 
     @property
     def smoothing_tau(self) -> float:
-        """Time constant of the servoJ smoothing (s; the ur-servoj model)."""
+        """Time constant of the servoJ smoothing (s; the ur-servoj model): servo_tau when measured, else
+        lookahead_time x sqrt(300 / gain)."""
+        if self.servo_tau is not None:
+            return self.servo_tau
         return self.lookahead_time * (SERVOJ_GAIN_REF / self.gain) ** 0.5
 
     @property
