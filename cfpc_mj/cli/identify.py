@@ -5,24 +5,16 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import NoReturn
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-console = Console()
-err_console = Console(stderr=True, soft_wrap=True)
+from cfpc_mj.cli.console import console, err_console, fail
 
 #: Exit codes: 0 done, 2 bad input (nothing moved), 3 the robot or simulation stopped (what was measured
 #: is kept), 130 interrupted (Ctrl-C; what was measured is kept).
 EXIT_INTERRUPTED = 130
-
-
-def _fail(msg: str, code: int = 2) -> NoReturn:
-    err_console.print(f"[bold red]error:[/] {escape(msg)}")
-    raise typer.Exit(code)
 
 
 def parse_box(text: str, p0) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -92,31 +84,31 @@ def identify(
     from cfpc_mj.scene.scenario import ScenarioError, apply_world, load_scenario
 
     if backend_kind not in ("sim", "rtde"):
-        _fail(f"unknown backend {backend_kind!r}; allowed: sim, rtde")
+        fail(f"unknown backend {backend_kind!r}; allowed: sim, rtde")
     if backend_kind == "rtde" and not host:
-        _fail("--backend rtde needs --host ROBOT_IP (127.0.0.1 for `cfpc-bench emulate`)")
+        fail("--backend rtde needs --host ROBOT_IP (127.0.0.1 for `cfpc-bench emulate`)")
     if backend_kind == "sim" and host:
-        _fail("--host applies to --backend rtde only")
+        fail("--host applies to --backend rtde only")
     if backend_kind == "rtde" and (sim_world is not None or seed is not None):
-        _fail("--sim-world and --seed apply to --backend sim only")
+        fail("--sim-world and --seed apply to --backend sim only")
     for name, val, lo in (("--max-joint-speed", max_joint_speed, 0.0), ("--rest-s", rest_s, 0.5),
                           ("--chirp-s", chirp_s, 2.0), ("--amplitude-mrad", amplitude_mrad, 0.0),
                           ("--touch-force", touch_force, 0.0), ("--touch-speed-mm", touch_speed_mm, 0.0),
                           ("--touch-fast-mm", touch_fast_mm, 0.0), ("--pose-tilt-deg", pose_tilt_deg, 0.0),
                           ("--touch-clearance-mm", touch_clearance_mm, -1e-12)):
         if not (math.isfinite(val) and val > lo):
-            _fail(f"{name} must be a finite number > {lo:g}, got {val}")
+            fail(f"{name} must be a finite number > {lo:g}, got {val}")
     if max_joint_speed > 1.5 or amplitude_mrad > 10 or touch_speed_mm > 10 or touch_fast_mm > 50 or touch_force > 50:
-        _fail("identify is gentle by construction: --max-joint-speed <= 1.5 rad/s, --amplitude-mrad <= 10, "
+        fail("identify is gentle by construction: --max-joint-speed <= 1.5 rad/s, --amplitude-mrad <= 10, "
               "--touch-speed-mm <= 10, --touch-fast-mm <= 50, --touch-force <= 50 N")
     try:
         scn = load_scenario(scenario)
         sim_scn = apply_world(scn, sim_world) if sim_world is not None else scn
     except ScenarioError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if seed is not None:
         if seed < 0:
-            _fail(f"--seed must be an integer >= 0, got {seed}")
+            fail(f"--seed must be an integer >= 0, got {seed}")
         sim_scn = type(sim_scn).model_validate({**sim_scn.model_dump(), "seed": seed})
     if backend_kind == "rtde":  # a wrong host or a silent listener: one line before anything else (< 2 s)
         from cfpc_mj.backends.rtde import RTDEParams, probe
@@ -124,7 +116,7 @@ def identify(
         try:
             probe(host, RTDEParams(host=host).connect_timeout)  # type: ignore[arg-type]
         except BackendError as exc:
-            _fail(str(exc))
+            fail(str(exc))
     from cfpc_mj.robot.kinematics import kinematics_for
 
     kin = kinematics_for(scn)
@@ -134,7 +126,7 @@ def identify(
     try:
         lo, hi = parse_box(box_mm, p0)
     except ValueError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     cfg = idf.IdentifyConfig(rest_s=rest_s, chirp_s=chirp_s, step_mrad=amplitude_mrad, chirp_mrad=amplitude_mrad,
                              max_joint_speed=max_joint_speed, box_lo=lo, box_hi=hi, touch=touch,
                              touch_force=touch_force, touch_speed=touch_speed_mm * 1e-3,
@@ -151,7 +143,7 @@ def identify(
     try:
         plan = idf.make_plan(scn, cfg, kin, dt)
     except idf.IdentifyError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if dry_run:
         console.print("[bold]identify plan[/] (dry run: nothing moves)")
         for line in idf.plan_text(plan, cfg, scn):
@@ -164,19 +156,19 @@ def identify(
                 finally:
                     be.close()
             except BackendError as exc:
-                _fail(str(exc))
+                fail(str(exc))
         return
     try:
         out = check_out_dir(out)
         lock = hold_out_dir(out)
     except OutputError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     try:
         if backend_kind == "rtde":
             try:
                 backend = _rtde_backend(scn, host, cfg, kin, dry_run=False)  # type: ignore[arg-type]
             except BackendError as exc:
-                _fail(str(exc))
+                fail(str(exc))
         else:
             from cfpc_mj.backends.sim import SimBackend
 

@@ -3,19 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import NoReturn
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 
-console = Console()
-err_console = Console(stderr=True, soft_wrap=True)
-
-
-def _fail(msg: str, code: int = 2) -> NoReturn:
-    err_console.print(f"[bold red]error:[/] {escape(msg)}")
-    raise typer.Exit(code)
+from cfpc_mj.cli.console import console, err_console, fail
 
 
 def tune(
@@ -38,17 +30,17 @@ def tune(
     from cfpc_mj.outputs import OutputError, hold_out_dir
 
     if jobs < 1:
-        _fail(f"--jobs must be >= 1, got {jobs}")
+        fail(f"--jobs must be >= 1, got {jobs}")
     try:
         split = load_splits(splits)
         ranges = parse_ranges(range_)
         fixed = parse_param_args(param)
     except (SplitsError, TuningError, ControllerError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     try:
         lock = hold_out_dir(out)
     except OutputError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     try:
         n = budget * len(split.tuning_scenarios) * len(split.tuning_seeds)
         err_console.print(f"tuning {controller}: {budget} parameter sets x {len(split.tuning_scenarios)} "
@@ -56,7 +48,7 @@ def tune(
         try:
             rec = run_tune(controller, split, budget, out, jobs=jobs, seed=seed, ranges=ranges, params=fixed)
         except (TuningError, ControllerError) as exc:
-            _fail(str(exc))
+            fail(str(exc))
     finally:
         lock.release()
     best = rec["candidates"][rec["best"]["candidate"]]
@@ -89,10 +81,10 @@ def leaderboard(
     from cfpc_mj.outputs import OutputError, hold_out_dir
 
     if jobs < 1:
-        _fail(f"--jobs must be >= 1, got {jobs}")
+        fail(f"--jobs must be >= 1, got {jobs}")
     cands, tuned = list(controller or []), list(tuned or [])
     if len(tuned) > len(cands):
-        _fail(f"--tuned given {len(tuned)} times for {len(cands)} --controller(s)")
+        fail(f"--tuned given {len(tuned)} times for {len(cands)} --controller(s)")
     try:
         split = load_splits(splits)
         entrants = [] if only else default_entrants()
@@ -102,23 +94,23 @@ def leaderboard(
                 raise TuningError(f"--tuned {tuned[i]} was written for {rec['controller']!r}, not {spec!r}")
             entrants.append(Entrant(spec, dict(rec.get("best", {}).get("params", {})) if rec else {}, rec, True))
     except (SplitsError, TuningError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if not entrants:
-        _fail("no controller to run (--only without --controller)")
+        fail("no controller to run (--only without --controller)")
     if tune_budget < 0:
-        _fail(f"--tune must be >= 0, got {tune_budget}")
+        fail(f"--tune must be >= 0, got {tune_budget}")
 
     try:
         check_entrants(entrants, split)
     except ControllerError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     for e in entrants:
         if e.candidate and e.refused:  # a user's controller tuned on what it is to be tested on: refused
-            _fail(f"--controller {e.spec} is refused: {e.refused} (tune it on the tuning split: cfpc-bench tune)")
+            fail(f"--controller {e.spec} is refused: {e.refused} (tune it on the tuning split: cfpc-bench tune)")
     try:
         lock = hold_out_dir(out)
     except OutputError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     try:
         if tune_budget:  # inside the lock: the tuning folders are this command's too
             from cfpc_mj.experiments.leaderboard import tune_candidates
@@ -126,7 +118,7 @@ def leaderboard(
             try:
                 tune_candidates([e for e in entrants if e.candidate and not e.record], split, tune_budget, out, jobs)
             except (TuningError, ControllerError) as exc:
-                _fail(str(exc))
+                fail(str(exc))
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         with Progress(TextColumn("[bold]leaderboard"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
@@ -136,7 +128,7 @@ def leaderboard(
                                    on_start=lambda todo, done: bar.update(task, total=todo),
                                    on_result=lambda r: bar.advance(task))
     except (ControllerError, ResumeError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     except KeyboardInterrupt:
         err_console.print(f"interrupted: finished runs are in {out / 'results.jsonl'}; rerun with --resume")
         raise typer.Exit(130) from None

@@ -8,10 +8,8 @@ import math
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import NoReturn
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -19,6 +17,7 @@ from rich.table import Table
 from cfpc_mj.analysis.metrics import Metrics, compute_metrics
 from cfpc_mj.api import ControllerError
 from cfpc_mj.cli.bench import bench_main, compare_main, sweep_main
+from cfpc_mj.cli.console import console, err_console, fail
 from cfpc_mj.cli.identify import register as _register_identify
 from cfpc_mj.cli.leaderboard import register as _register_leaderboard
 from cfpc_mj.cli.rtde import register as _register_rtde_commands
@@ -28,10 +27,6 @@ from cfpc_mj.scene.scenario import ScenarioError, apply_world, builtin_names, lo
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Benchmark CFPC vs HFPC force control on a simulated UR5e grinding cell.")
-console = Console()
-#: Errors go to stderr on one line each (no wrapping) and are escaped: a message holding "[nan, nan]"
-#: or a path with brackets must not be read as rich markup.
-err_console = Console(stderr=True, soft_wrap=True)
 
 EXIT_USER_ERROR = 2
 EXIT_UNSTABLE = 3
@@ -41,11 +36,6 @@ EXIT_DEGRADED = 4
 EXIT_NO_CONTACT = 5
 #: The robot protective-stopped (force mode: a non-compliant axis beyond its deviation limit); trace kept.
 EXIT_PROTECTIVE_STOP = 6
-
-
-def _fail(msg: str, code: int = EXIT_USER_ERROR) -> NoReturn:
-    err_console.print(f"[bold red]error:[/] {escape(msg)}")
-    raise typer.Exit(code)
 
 
 @contextlib.contextmanager
@@ -82,7 +72,7 @@ def _out_dir(out: Path, option: str = "--out") -> Path:
     try:
         return check_out_dir(out, option)
     except OutputError as exc:
-        _fail(str(exc))
+        fail(str(exc))
 
 
 def _option_error(exc: Exception, options: dict[str, str]) -> str:
@@ -179,7 +169,7 @@ def list_controllers(names: list[str] | None = typer.Argument(None, help="only t
     known = registered()
     unknown = [n for n in names or [] if n not in known and ":" not in n]
     if unknown:
-        _fail(f"unknown controller {unknown[0]!r}; registered: {', '.join(known)} (or module:Name, file.py:Name)")
+        fail(f"unknown controller {unknown[0]!r}; registered: {', '.join(known)} (or module:Name, file.py:Name)")
     chosen = {n: known.get(n) for n in names} if names else known
     for name, spec in chosen.items():
         try:
@@ -236,18 +226,18 @@ def run(
         if world is not None:
             scn = apply_world(scn, world)
     except ScenarioError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if seed is not None and seed < 0:
-        _fail(f"--seed must be an integer >= 0, got {seed}")
+        fail(f"--seed must be an integer >= 0, got {seed}")
     for name, val in (("--rate", rate), ("--duration", duration)):
         if val is not None and not (math.isfinite(val) and val > 0):
-            _fail(f"{name} must be a finite number > 0, got {val}")
+            fail(f"{name} must be a finite number > 0, got {val}")
     if profile is not None and profile not in scn.profiles:
-        _fail(f"unknown profile {profile!r}; scenario {scn.name!r} has: {', '.join(scn.profiles)}")
+        fail(f"unknown profile {profile!r}; scenario {scn.name!r} has: {', '.join(scn.profiles)}")
     if selection not in (None, "binary", "weighted"):
-        _fail(f"unknown selection {selection!r}; allowed: binary, weighted")
+        fail(f"unknown selection {selection!r}; allowed: binary, weighted")
     if force_law not in (None, "impedance", "adaptive"):
-        _fail(f"unknown force law {force_law!r}; allowed: impedance, adaptive")
+        fail(f"unknown force law {force_law!r}; allowed: impedance, adaptive")
     changes: dict = {}
     timing = scn.timing.model_dump()
     if seed is not None:
@@ -262,13 +252,13 @@ def run(
         try:
             scn = type(scn).model_validate({**scn.model_dump(), **changes})
         except ValueError as exc:  # pydantic's ValidationError: one line naming the option
-            _fail(f"invalid option for scenario {scn.name!r}: {_option_error(exc, given)}")
+            fail(f"invalid option for scenario {scn.name!r}: {_option_error(exc, given)}")
     out = _out_dir(out)
     lock = OutLock(out)
     try:
         lock.acquire()  # before the robot connects or anything runs
     except OutputError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     try:
         _run_locked(scn, controller, param, controller_config, selection, force_law, profile, out, rerun, rrd,
                     backend_kind, host, dry_run)
@@ -288,7 +278,7 @@ def _run_locked(scn, controller: str, param: list[str] | None, controller_config
         try:
             probe(host, RTDEParams(host=host).connect_timeout)
         except BackendError as exc:
-            _fail(str(exc))
+            fail(str(exc))
     # ~1.5 s of imports (filterpy, scipy, pinocchio), after the probe; ~10 s the first time (numba)
     with notice_if_slow("loading the simulation (the first run after an install compiles its numerical "
                         "kernels: ~10 s, once)"):
@@ -298,7 +288,7 @@ def _run_locked(scn, controller: str, param: list[str] | None, controller_config
         spec = _controller_spec(controller, param, controller_config, selection, force_law)
         spec.build()  # fail on a bad controller before anything moves
     except ControllerError as exc:
-        _fail(str(exc))
+        fail(str(exc))
 
     from cfpc_mj.cli.rtde import open_backend
 
@@ -306,7 +296,7 @@ def _run_locked(scn, controller: str, param: list[str] | None, controller_config
     try:
         backend = open_backend(backend_kind, scn, host, dry_run)  # None for sim
     except (ValueError, BackendError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if rerun or rrd:
         from cfpc_mj.backends.sim import SimBackend
         from cfpc_mj.viz.rerun_log import RerunRecorder
@@ -353,16 +343,16 @@ def show(run_dir: Path = typer.Argument(..., help="folder written by `run`")) ->
 
     path = run_dir / "metrics.json"
     if not path.is_file():
-        _fail(f"no metrics.json in {run_dir}")
+        fail(f"no metrics.json in {run_dir}")
     try:
         raw = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, ValueError) as exc:
-        _fail(f"{path} is not readable JSON ({' '.join(str(exc).split())}); rerun `cfpc-bench run` to rewrite it")
+        fail(f"{path} is not readable JSON ({' '.join(str(exc).split())}); rerun `cfpc-bench run` to rewrite it")
     names = {f.name for f in dataclasses.fields(Metrics)}
     required = {f.name for f in dataclasses.fields(Metrics) if f.default is dataclasses.MISSING}
     if not isinstance(raw, dict) or not required <= set(raw):
         missing = sorted(required - set(raw)) if isinstance(raw, dict) else []
-        _fail(f"{path} is not a metrics.json written by `cfpc-bench run` ("
+        fail(f"{path} is not a metrics.json written by `cfpc-bench run` ("
               + (f"missing {', '.join(missing[:4])}" if missing else "not a JSON object") + ")")
     m = Metrics(**{k: v for k, v in raw.items() if k in names})
     if m.status != "ok":
@@ -380,11 +370,11 @@ def view(file: Path = typer.Argument(..., help="a .rrd recording")) -> None:
     if not file.is_file():
         hint = (f"{file} is a run folder without a recording: record one with `cfpc-bench run ... --rrd FILE` "
                 "(or --rerun)" if file.is_dir() else f"no such recording: {file}")
-        _fail(hint)
+        fail(hint)
     try:
         code = view_rrd(file)
     except (RuntimeError, OSError, ValueError) as exc:
-        _fail(f"{file} is not a readable Rerun recording (.rrd): {' '.join(str(exc).split())}")
+        fail(f"{file} is not a readable Rerun recording (.rrd): {' '.join(str(exc).split())}")
     raise typer.Exit(code)
 
 
@@ -399,11 +389,11 @@ def plot(
 
     for d in run_dirs:
         if not (d / "trace.npz").is_file():
-            _fail(f"no trace.npz in {d}")
+            fail(f"no trace.npz in {d}")
         try:
             Trace.load(d)
         except TraceError as exc:
-            _fail(str(exc))
+            fail(str(exc))
     dest = _out_dir(out or run_dirs[0] / "figures", "--out" if out else "the figures folder")
     for p in plot_runs(run_dirs, dest):
         console.print(str(p))
@@ -477,7 +467,7 @@ def _params(items: list[str] | None) -> dict[str, str]:
     try:
         return parse_param_args(items)
     except ControllerError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     return {}
 
 
@@ -535,11 +525,11 @@ def robustness(
         return tuple(default) if given is None else tuple(given)
 
     if seeds < 1:
-        _fail(f"--seeds must be >= 1, got {seeds}")
+        fail(f"--seeds must be >= 1, got {seeds}")
     if jobs < 1:
-        _fail(f"--jobs must be >= 1, got {jobs}")
+        fail(f"--jobs must be >= 1, got {jobs}")
     if not (dwell >= 0 and traverse > 0 and 0 < start_height <= 0.1):
-        _fail("--dwell must be >= 0 s, --traverse > 0 m and --start-height in (0, 0.1] m")
+        fail("--dwell must be >= 0 s, --traverse > 0 m and --start-height in (0, 0.1] m")
     grid = Grid(controllers=pick(controllers, DEFAULT_CONTROLLERS), scenarios=pick(scenarios, DEFAULT_SURFACES),
                 sensors=pick(sensors, DEFAULT_SENSORS), lags=pick(lags, DEFAULT_LAGS),
                 robots=pick(robots, DEFAULT_ROBOTS), k_e=pick(k_e, DEFAULT_K_E), speeds=pick(speeds, DEFAULT_SPEEDS),
@@ -574,7 +564,7 @@ def report(
         try:
             resolve(spec).build()
         except ControllerError as exc:
-            _fail(str(exc))
+            fail(str(exc))
     out = _out_dir(out)
     raise typer.Exit(report_main(out, jobs, quick, tuple(controller or ()), resume=resume))
 

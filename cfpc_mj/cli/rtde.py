@@ -5,23 +5,13 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import NoReturn
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
 from cfpc_mj.backends.base import BackendError
-
-console = Console()
-err_console = Console(stderr=True, soft_wrap=True)
-
-
-def _fail(msg: str) -> NoReturn:
-    """One error line on stderr (escaped: not read as markup), exit 2."""
-    err_console.print(f"[bold red]error:[/] {escape(msg)}")
-    raise typer.Exit(2)
+from cfpc_mj.cli.console import console, err_console, fail
 
 
 def parse_version(text: str) -> tuple[int, int, int, int]:
@@ -80,14 +70,14 @@ def emulate(
     try:
         parsed = parse_version(version)
     except ValueError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     for name, val, low in (("--lifetime", lifetime, "> 0"), ("--drop-after", drop_after, ">= 0"),
                            ("--late-after", late_after, ">= 0"), ("--late-gap", late_gap, "> 0"),
                            ("--spike-after", spike_after, ">= 0"), ("--spike-force", spike_force, ">= 0")):
         if val is None:
             continue
         if not math.isfinite(val) or val < 0 or (low == "> 0" and val == 0):
-            _fail(f"{name} must be a finite number {low} (s; N for --spike-force), got {val}")
+            fail(f"{name} must be a finite number {low} (s; N for --spike-force), got {val}")
     if scenario.endswith((".yaml", ".yml")) or "/" in scenario:
         pass  # a path: load_scenario below names it if it is wrong
     from cfpc_mj.scene.scenario import ScenarioError, apply_world, load_scenario
@@ -95,12 +85,12 @@ def emulate(
     try:
         scn = load_scenario(scenario)
     except ScenarioError as exc:
-        _fail(f"--scenario: {exc}")
+        fail(f"--scenario: {exc}")
     if world is not None:
         try:
             apply_world(scn, world)
         except ScenarioError as exc:
-            _fail(f"--world: {exc}")
+            fail(f"--world: {exc}")
     cfg = EmulatorConfig(host=host, version=parsed, scenario=scenario, lifetime=lifetime,
                          world=str(world) if world is not None else None,
                          faults=Faults(drop_after=drop_after, late_after=late_after, late_gap=late_gap,
@@ -108,7 +98,7 @@ def emulate(
     try:
         code = serve(cfg, echo=console.print)
     except ValueError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     raise typer.Exit(code)
 
 
@@ -126,30 +116,30 @@ def replay(
     from cfpc_mj.outputs import OutputError, check_out_dir
 
     if not (trace.is_file() or (trace / "trace.npz").is_file()):
-        _fail(f"no trace.npz at {trace}")
+        fail(f"no trace.npz at {trace}")
     for name, val in (("--f-lim", f_lim), ("--lam", lam), ("--bandwidth", bandwidth), ("--meas-std", meas_std)):
         if val is not None and not (math.isfinite(val) and val > 0):
-            _fail(f"{name} must be a finite number > 0, got {val}")
+            fail(f"{name} must be a finite number > 0, got {val}")
     if out is not None:
         try:
             check_out_dir(out)
         except OutputError as exc:
-            _fail(str(exc))
+            fail(str(exc))
     try:
         src = Trace.load(trace)
         _, _, kalman, _ = rp._recorded(src)
         params = rp.ReplayParams(f_lim=f_lim, lam=lam, kalman=rp.kalman_with(kalman, bandwidth, meas_std))
     except TraceError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     except (KeyError, ValueError, IndexError, TypeError) as exc:
-        _fail(f"{trace} cannot be replayed: it is not a complete trace of a cfpc-bench run ({type(exc).__name__}: "
+        fail(f"{trace} cannot be replayed: it is not a complete trace of a cfpc-bench run ({type(exc).__name__}: "
               f"{exc})")
     try:
         new = rp.replay(src, params)
     except ValueError as exc:  # e.g. regulator options on a trace without a weight regulator
-        _fail(str(exc))
+        fail(str(exc))
     except (KeyError, IndexError, TypeError) as exc:
-        _fail(f"{trace} cannot be replayed: it is not a complete trace of a cfpc-bench run ({type(exc).__name__}: "
+        fail(f"{trace} cannot be replayed: it is not a complete trace of a cfpc-bench run ({type(exc).__name__}: "
               f"{exc})")
     if out is not None:
         new.save(out)

@@ -3,20 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import NoReturn
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-console = Console()
-err_console = Console(stderr=True, soft_wrap=True)
-
-
-def _fail(msg: str, code: int = 2) -> NoReturn:
-    err_console.print(f"[bold red]error:[/] {escape(msg)}")
-    raise typer.Exit(code)
+from cfpc_mj.cli.console import console, err_console, fail
 
 
 def _fmt(v: object) -> str:
@@ -66,10 +58,10 @@ def validate(
     try:
         real = load_run(recording) if from_run else load_recording(recording)
     except RecordingError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     meta = real.trace.meta if from_run else {}
     if scenario is None and not from_run:
-        _fail("--scenario is required for a .npz / .csv recording (a run folder names its own)")
+        fail("--scenario is required for a .npz / .csv recording (a run folder names its own)")
     try:
         if scenario is not None:
             scn = load_scenario(scenario)
@@ -81,26 +73,26 @@ def validate(
         if world is not None:
             scn = apply_world(scn, world)
     except ScenarioError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     except (ValueError, KeyError, TypeError) as exc:
-        _fail(f"{recording}/meta.json: its scenario does not load ({' '.join(str(exc).split())[:160]})")
+        fail(f"{recording}/meta.json: its scenario does not load ({' '.join(str(exc).split())[:160]})")
     if profile is None and from_run and meta.get("profile") in scn.profiles:
         profile = meta["profile"]
     if profile is not None and profile not in scn.profiles:
-        _fail(f"unknown profile {profile!r}; scenario {scn.name!r} has: {', '.join(scn.profiles)}")
+        fail(f"unknown profile {profile!r}; scenario {scn.name!r} has: {', '.join(scn.profiles)}")
     if seed is not None:
         if seed < 0:
-            _fail(f"--seed must be an integer >= 0, got {seed}")
+            fail(f"--seed must be an integer >= 0, got {seed}")
         scn = type(scn).model_validate({**scn.model_dump(), "seed": seed})
     try:
         spec = _spec(controller, param, meta)
         spec.build()
     except ControllerError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     try:
         lock = hold_out_dir(out)
     except OutputError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     try:
         result = run(scn, spec, profile)
         result.trace.save(out)
