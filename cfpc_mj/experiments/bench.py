@@ -40,7 +40,8 @@ from cfpc_mj.experiments.store import ResultStore, read_records
 from cfpc_mj.outputs import atomic_savefig, atomic_write_json, atomic_write_text
 
 __all__ = ["Case", "CaseResult", "GATED_METRICS", "SCENARIO_PARAMS", "Tolerance", "bench", "build_controller",
-           "build_scenario", "compare", "execute", "fmt_cell", "matrix", "run_case", "sweep"]
+           "build_scenario", "compare", "execute", "fmt_cell", "json_float", "matrix", "metric_float", "run_case",
+           "sweep"]
 
 SUMMARY_VERSION = 1
 #: The paper's (idealised) world and the same surfaces in a real UR5e's world (servoJ latency, built-in sensor),
@@ -168,7 +169,8 @@ def _metric_names() -> list[str]:
     return [f.name for f in fields(Metrics) if f.name not in ("status", "force_source")]
 
 
-def _num(x: Any) -> float:
+def metric_float(x: Any) -> float:
+    """A metric's value as a float (NaN when it is missing or not a number, e.g. never settled)."""
     try:
         v = float(x)
     except (TypeError, ValueError):
@@ -212,18 +214,19 @@ def summarize(results: Iterable[CaseResult], meta: dict[str, Any] | None = None)
         else:
             cell["failed"].append({"seed": c.seed, "status": r.status, "reason": r.reason})
         for n in names:
-            cell["_vals"][n].append(_num(r.metrics.get(n)) if measured else math.nan)
+            cell["_vals"][n].append(metric_float(r.metrics.get(n)) if measured else math.nan)
     for cell in cells.values():
         vals = cell.pop("_vals")
         cell["metrics"] = {}
         for n, v in vals.items():
             mean, std = _stats(v)
-            cell["metrics"][n] = {"mean": _j(mean), "std": _j(std), "values": [_j(x) for x in v]}
+            cell["metrics"][n] = {"mean": json_float(mean), "std": json_float(std),
+                                  "values": [json_float(x) for x in v]}
     return {"version": SUMMARY_VERSION, "meta": meta or {}, "cells": dict(sorted(cells.items()))}
 
 
-def _j(x: float) -> float | None:
-    """JSON-safe float: NaN -> null."""
+def json_float(x: float | None) -> float | None:
+    """JSON-safe float: NaN / inf / None -> null."""
     return None if x is None or not math.isfinite(x) else float(x)
 
 

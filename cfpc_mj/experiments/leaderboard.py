@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from cfpc_mj.errors import CfpcError
-from cfpc_mj.experiments.bench import execute, git_rev, resumable
+from cfpc_mj.experiments.bench import execute, git_rev, json_float, metric_float, resumable
 from cfpc_mj.experiments.case import Case, CaseResult, build_scenario, with_overrides
 from cfpc_mj.experiments.splits import Split
 from cfpc_mj.experiments.store import ResultStore
@@ -243,17 +243,17 @@ def world_table(results: Sequence[LeaderboardResult], entrants: Sequence[Entrant
         row = {"controller": e.label, "n_runs": len(mine), "n_failed": sum(r.failed for r in mine),
                "failure_rate": interval([float(r.failed) for r in mine])}
         for k in METRICS:
-            row[k] = interval([_num(r.metrics.get(k)) for r in done])
+            row[k] = interval([metric_float(r.metrics.get(k)) for r in done])
         rows.append(row)
         samples[e.label] = {  # by cell (scenario, seed), the same order for every controller
             "failed": np.array([float(r.failed) for r in mine]),
-            "overshoot_pct": np.array([_num(r.metrics.get("overshoot_pct")) if id(r) in done_ids else math.nan
+            "overshoot_pct": np.array([metric_float(r.metrics.get("overshoot_pct")) if id(r) in done_ids else math.nan
                                        for r in mine])}
         for r in mine:
             m = r.metrics or {}
             cells.append({"controller": e.label, "scenario": r.case.entry, "seed": r.case.seed, "status": r.status,
                           "failed": bool(r.failed), "cause": r.cause, "reason": r.reason,
-                          **{k: _json(_num(m.get(k))) for k in METRICS}, "rrd": r.case.rrd})
+                          **{k: json_float(metric_float(m.get(k))) for k in METRICS}, "rrd": r.case.rrd})
     sizes = {len(v["failed"]) for v in samples.values()}
     if len(sizes) > 1:
         raise LeaderboardError(f"world {world}: controllers ran different numbers of cells ({sorted(sizes)}); "
@@ -261,17 +261,6 @@ def world_table(results: Sequence[LeaderboardResult], entrants: Sequence[Entrant
     rank(rows, samples)
     rows.sort(key=lambda r: (r["rank"], _key(r["failure_rate"]), _key(r["overshoot_pct"]), r["controller"]))
     return {"rows": rows, "cells": cells}
-
-
-def _num(x: Any) -> float:
-    try:
-        return float(x)
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def _json(x: float) -> float | None:
-    return x if math.isfinite(x) else None
 
 
 def _key(iv: dict) -> float:
