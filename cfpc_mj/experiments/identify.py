@@ -516,7 +516,9 @@ def analyse_poses(a: dict[str, np.ndarray], plan: Plan, kin) -> dict | None:
         W.append(np.mean(a["wrench"][idx], axis=0))
         names.append(name)
     res = fit.fit_tool_load(R, W, GRAVITY_Z)
-    if res is None:
+    # a fit a scenario cannot hold (grinder.tool_mass 0.35-20 kg, tool_com within 0.3 m): the poses did not
+    # measure a tool (a contact, a loose sensor); nothing is written rather than a world file that fails
+    if res is None or not 0.35 < res["mass"] <= 20.0 or max(abs(c) for c in res["com"]) > 0.3:
         return None
     res.update(names=names, mean_wrench=np.array(W), R_ws=np.array(R))
     return res
