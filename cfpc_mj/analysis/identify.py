@@ -372,10 +372,7 @@ def servoj_fields(delay_s: float, tau_s: float, cycle_hz: float, lookahead: floa
     at cycle_hz, and tau = lookahead * sqrt(gain_ref / gain) with the lookahead kept at `lookahead` (the
     setting identify sent) and the gain solved for, unless the gain leaves its range (then the lookahead
     moves). Returns (fields, notes on what could not be matched)."""
-    notes = []
-    cycles = int(round(delay_s * cycle_hz))
-    if abs(cycles / cycle_hz - delay_s) > 0.25 / cycle_hz:
-        notes.append(f"delay {delay_s * 1e3:.1f} ms rounded to {cycles} cycles of {1e3 / cycle_hz:g} ms")
+    cycles, notes = delay_cycles(delay_s, cycle_hz)
     la = lookahead
     gain = gain_ref * (la / tau_s) ** 2
     if not gain_range[0] <= gain <= gain_range[1]:
@@ -389,8 +386,18 @@ def servoj_fields(delay_s: float, tau_s: float, cycle_hz: float, lookahead: floa
         else:
             notes.append(f"the gain for tau {tau_s * 1e3:.1f} ms at lookahead {lookahead:g} s would leave "
                          f"[{gain_range[0]:g}, {gain_range[1]:g}]: lookahead set to {la:.4f} s instead")
-    return dict(servo="ur-servoj", cycle_hz=float(cycle_hz), delay_cycles=min(max(cycles, 0), 20),
+    return dict(servo="ur-servoj", cycle_hz=float(cycle_hz), delay_cycles=cycles,
                 lookahead_time=round(float(la), 5), gain=round(float(gain), 2)), notes
+
+
+def delay_cycles(delay_s: float, cycle_hz: float) -> tuple[int, list[str]]:
+    """A fitted transport delay (s) as whole control-box cycles (0-20, the scenario's range), and a note
+    when rounding moves it by more than a quarter cycle."""
+    cycles = int(round(delay_s * cycle_hz))
+    notes = []
+    if abs(cycles / cycle_hz - delay_s) > 0.25 / cycle_hz:
+        notes.append(f"delay {delay_s * 1e3:.1f} ms rounded to {cycles} cycles of {1e3 / cycle_hz:g} ms")
+    return min(max(cycles, 0), 20), notes
 
 
 # --------------------------------------------------------------------------------------------------
@@ -483,5 +490,6 @@ def _skew(v: np.ndarray) -> np.ndarray:
 
 
 __all__ = ["Figure", "ServoFit", "apply_servo_model", "bandwidth_from_response", "command_stamps", "confidence",
-           "fit_servo_model", "fit_stiffness", "fit_tool_load", "frequency_response", "held_on_grid", "lowpass_psd_fit",
-           "on_grid", "quantisation_step", "sensor_at_rest", "servoj_fields", "step_delays", "unique_samples"]
+           "delay_cycles", "fit_servo_model", "fit_stiffness", "fit_tool_load", "frequency_response", "held_on_grid",
+           "lowpass_psd_fit", "on_grid", "quantisation_step", "sensor_at_rest", "servoj_fields", "step_delays",
+           "unique_samples"]

@@ -887,11 +887,9 @@ def from_scenario(scn, host: str, *, dry_run: bool = False, wrench_source: str =
     """An RTDEBackend (connected) with `params_from_scenario`'s parameters, and the scenario's arm and
     tool (kinematics and payload, as the control loop has them) unless `kinematics` is given."""
     from cfpc_mj.robot.estimator import tool_params_for
+    from cfpc_mj.robot.kinematics import kinematics_for
 
-    if kinematics is None and (scn.robot.arm != "ur5e" or scn.grinder.tool_mass is not None
-                               or scn.grinder.tool_com is not None):
-        from cfpc_mj.robot.kinematics import kinematics_for
-
-        kinematics = kinematics_for(scn)
+    # kinematics_for decides when the scenario's arm or tool needs its own model (the default one otherwise)
+    kinematics = kinematics or kinematics_for(scn)
     return RTDEBackend(params_from_scenario(scn, host, dry_run=dry_run, wrench_source=wrench_source, echo=echo),
                        kinematics=kinematics, tool=tool_params_for(scn.grinder.tool_mass, scn.grinder.tool_com))

@@ -38,6 +38,7 @@ import numpy as np
 from cfpc_mj.analysis import identify as fit
 from cfpc_mj.backends.base import BackendError
 from cfpc_mj.errors import CfpcError
+from cfpc_mj.experiments.case import with_overrides
 from cfpc_mj.scene import model as scene_model
 from cfpc_mj.scene.scenario import (
     ROBOT_PROFILE_INFO,
@@ -624,11 +625,12 @@ def world_sections(scn: Scenario, rest: dict | None, servo: dict | None, touch: 
     if servo is not None:
         sf = servo["fit"]
         cycle = max(scn.robot.cycle_hz, 1.0 / plan.dt)
-        fields, n = fit.servoj_fields(sf.delay_s, sf.tau_s, cycle, scn.robot.lookahead_time)
-        notes += [x for x in n if "rounded" in x]
+        cycles, n = fit.delay_cycles(sf.delay_s, cycle)
+        notes += n
         # the servoJ settings identify sent stay what the profile sends; the measured smoothing is its own
         # field (run --backend rtde --world sends what was measured with, the simulation smooths as measured)
-        fields.update(lookahead_time=scn.robot.lookahead_time, gain=scn.robot.gain,
+        fields = dict(servo="ur-servoj", cycle_hz=float(cycle), delay_cycles=cycles,
+                      lookahead_time=scn.robot.lookahead_time, gain=scn.robot.gain,
                       servo_tau=_r(min(max(sf.tau_s, 1e-4), 0.5)))
         if sf.delay_s < 0.5 / cycle and sf.tau_s < 0.002:
             fields = dict(servo="ideal", cycle_hz=float(cycle), delay_cycles=0,
@@ -724,8 +726,8 @@ def analyse(out: Outcome, plan: Plan, cfg: IdentifyConfig, scn: Scenario, kin,
         # the ideal arm the servo model is fitted against carries the identified tool (its inertia and
         # weight change the arm's own response: a 2.1 kg tool read as the 1.35 kg grinder put 0.8 ms of
         # the arm's dynamics into the fitted transport delay)
-        ideal_scn = scn if poses is None else type(scn).model_validate({**scn.model_dump(), "grinder": {
-            **scn.grinder.model_dump(), "tool_mass": poses["mass"], "tool_com": tuple(poses["com"])}})
+        ideal_scn = scn if poses is None else with_overrides(
+            scn, (("grinder.tool_mass", poses["mass"]), ("grinder.tool_com", tuple(poses["com"]))))
         servo = analyse_servo(out.recordings["servo"].arrays(), plan, ideal_scn)
     if "touch" in out.complete:
         nf = float(np.mean([rest["axes"][j]["noise"] for j in range(3)])) if rest else None
