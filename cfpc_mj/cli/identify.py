@@ -100,7 +100,7 @@ def identify(
             fail(f"{name} must be a finite number > {lo:g}, got {val}")
     if max_joint_speed > 1.5 or amplitude_mrad > 10 or touch_speed_mm > 10 or touch_fast_mm > 50 or touch_force > 50:
         fail("identify is gentle by construction: --max-joint-speed <= 1.5 rad/s, --amplitude-mrad <= 10, "
-              "--touch-speed-mm <= 10, --touch-fast-mm <= 50, --touch-force <= 50 N")
+             "--touch-speed-mm <= 10, --touch-fast-mm <= 50, --touch-force <= 50 N")
     try:
         scn = load_scenario(scenario)
         sim_scn = apply_world(scn, sim_world) if sim_world is not None else scn

@@ -28,7 +28,6 @@ from cfpc_mj.scene.scenario import ScenarioError, apply_world, builtin_names, lo
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Benchmark CFPC vs HFPC force control on a simulated UR5e grinding cell.")
 
-EXIT_USER_ERROR = 2
 EXIT_UNSTABLE = 3
 EXIT_DEGRADED = 4
 #: The run completed but never did the task: it never touched the part, or touched too late for the
@@ -353,7 +352,7 @@ def show(run_dir: Path = typer.Argument(..., help="folder written by `run`")) ->
     if not isinstance(raw, dict) or not required <= set(raw):
         missing = sorted(required - set(raw)) if isinstance(raw, dict) else []
         fail(f"{path} is not a metrics.json written by `cfpc-bench run` ("
-              + (f"missing {', '.join(missing[:4])}" if missing else "not a JSON object") + ")")
+             + (f"missing {', '.join(missing[:4])}" if missing else "not a JSON object") + ")")
     m = Metrics(**{k: v for k, v in raw.items() if k in names})
     if m.status != "ok":
         console.print(f"status: {m.status} {m.status_reason}")
@@ -582,7 +581,7 @@ def main() -> None:
     import os
     import sys
 
-    from cfpc_mj.errors import CfpcError
+    from cfpc_mj.errors import EXIT_USER_ERROR, CfpcError
 
     bad = empty_argument(sys.argv[1:])
     if bad is not None:  # `--out ""` would write into the current folder; `run ""` names no scenario

@@ -133,14 +133,14 @@ def replay(
         fail(str(exc))
     except (KeyError, ValueError, IndexError, TypeError) as exc:
         fail(f"{trace} cannot be replayed: it is not a complete trace of a cfpc-bench run ({type(exc).__name__}: "
-              f"{exc})")
+             f"{exc})")
     try:
         new = rp.replay(src, params)
     except ValueError as exc:  # e.g. regulator options on a trace without a weight regulator
         fail(str(exc))
     except (KeyError, IndexError, TypeError) as exc:
         fail(f"{trace} cannot be replayed: it is not a complete trace of a cfpc-bench run ({type(exc).__name__}: "
-              f"{exc})")
+             f"{exc})")
     if out is not None:
         new.save(out)
     summary = rp.compare(src, new)
