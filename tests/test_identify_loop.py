@@ -37,9 +37,14 @@ runs of the medium world: 2.95, 2.06, 1.50 s; its simulated seeds 1.5 s to never
 compared (only: an emulated run that never settled must not be matched by simulated runs settling within 1 s).
 The raw numbers are printed (pytest -s) and docs/identify.md quotes them.
 
-No wall-clock asserts: the emulator runs in real time on a shared machine. A phase the backend's watchdog
-stopped because this machine stalled (exit 3) is repeated (twice at most), and so is a robot run the backend
-stopped that way or reports late ticks in (a stalled process; its catching up jerks the arm); anything else fails.
+No wall-clock asserts: the emulator runs in real time on a shared machine. Both sides of the link run under
+SCHED_FIFO (`--rt-priority`: the emulator, as a real control box has a computer of its own, above the client, as
+ur_rtde's real-time guide sets up a robot PC): time-shared beside two busy processes, the client's targets
+reached the arm late and the fast world's emulated overshoot came out 65-78 % against 58-59 % idle
+(cfpc_mj.rtde.realtime). Where SCHED_FIFO is refused (no privilege) the runs go on at normal priority. A phase
+the backend's watchdog stopped because this machine stalled (exit 3) is repeated (twice at most), and so is a
+robot run the backend stopped that way or reports late ticks in (a stalled process; its catching up jerks the
+arm); anything else fails.
 """
 
 from __future__ import annotations
@@ -63,7 +68,7 @@ from cfpc_mj.loop.trace import Trace
 from cfpc_mj.scene.scenario import apply_world, load_scenario, load_world
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_identify import DATA, WORLDS, fresh_host, needs_ur_rtde  # noqa: E402
+from test_identify import CLIENT_RT, DATA, EMULATOR_RT, WORLDS, fresh_host, needs_ur_rtde  # noqa: E402
 from test_rtde_emulator import EmulatorProcess  # noqa: E402
 
 #: identify's options (test_identify's, a little shorter: the servo figures are not checked here)
@@ -110,6 +115,7 @@ def robot_run(args: list[str], out: Path, label: str) -> None:
         if (res.exit_code in RUN_DONE and not late) or not (late or "watchdog" in res.output):
             break  # a clean run, or a failure that is not the machine's
         print(f"{label}: attempt {attempt} exit {res.exit_code}, backend timing {timing}")
+    print(f"{label}: backend timing {timing}")
     assert res.exit_code in RUN_DONE, f"{label}: exit {res.exit_code}\n{res.output}"
     if out.exists():
         for f in (out / str(attempt)).iterdir():
@@ -136,12 +142,14 @@ def test_a_run_in_the_identified_world_reproduces_the_emulated_run(name, tmp_pat
     hidden = DATA / f"{name}.yaml"
     # the tool's load only where the hidden world has a tool of its own (the poses take ~20 s of real time)
     poses = [] if "tool" in load_world(hidden) else ["--no-poses"]
-    with EmulatorProcess(fresh_host(), "--world", str(hidden), lifetime=150.0) as emu:
+    rt = CLIENT_RT
+    with EmulatorProcess(fresh_host(), "--world", str(hidden), *EMULATOR_RT, lifetime=150.0) as emu:
         _invoke(["identify", "--backend", "rtde", "--host", emu.host, "--out", str(tmp_path / "id"), *IDENTIFY,
-                 *poses], label=f"{name} identify")
+                 *poses, *rt], label=f"{name} identify")
         world = tmp_path / "id" / "world.yaml"
-        robot_run(["run", *RUN, "--backend", "rtde", "--host", emu.host, "--world", str(world)],
+        robot_run(["run", *RUN, "--backend", "rtde", "--host", emu.host, "--world", str(world), *rt],
                   tmp_path / "robot", f"{name} robot run")
+        print(f"\n{name}: emulator {emu.find('REALTIME')}")
     _invoke(["run", *RUN, "--world", str(world), "--out", str(tmp_path / "sim")], RUN_DONE, f"{name} sim run")
     real = json.loads((tmp_path / "robot" / "metrics.json").read_text())
     assert real["force_source"] == "measured"  # the robot has no ground truth

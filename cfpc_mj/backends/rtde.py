@@ -59,6 +59,7 @@ import numpy as np
 
 from cfpc_mj.backends.base import BackendError, ProtectiveStop, Reading
 from cfpc_mj.rtde import protocol as P
+from cfpc_mj.rtde.realtime import MAX_PRIORITY, FifoScheduling
 
 if TYPE_CHECKING:  # imported when the backend is built, after the port probe: they take ~2 s to import
     from cfpc_mj.robot.estimator import ToolParams
@@ -127,6 +128,10 @@ class RTDEParams:
     message if ur_rtde's constructors take longer (s; None disables; the script may take 5 s to start).
     dry_run: stream state, never command motion.
     zero_ft_sensor: call zeroFtSensor at the start pose (zeroes actual_TCP_force on the robot).
+    rt_priority: run the control loop under SCHED_FIFO at this priority (1-99; ur_rtde's threads 5 above it) from
+    connecting to closing, as ur_rtde's real-time guide advises for a 500 Hz servoJ stream on a shared
+    computer; None: normal scheduling. Refused (no privilege), the run goes on at normal priority and its
+    events say so (cfpc_mj.rtde.realtime).
     echo: called with each dry-run note as it is made (the CLI prints them on the console)."""
 
     host: str
@@ -140,6 +145,7 @@ class RTDEParams:
     dry_run: bool = False
     zero_ft_sensor: bool = True
     control_flags: int | None = None
+    rt_priority: int | None = None
     safety: RTDESafety = field(default_factory=RTDESafety)
     echo: Callable[[str], None] | None = None
 
@@ -385,11 +391,17 @@ class RTDEBackend:
         if src == "auto":
             src = "ft_raw" if (self.version[0], self.version[1]) >= (5, 9) else "tcp_force"
         self.wrench_source = src
+        # before ur_rtde starts its threads: they inherit the policy (and get their own priority below)
+        self._rt = FifoScheduling(params.rt_priority) if params.rt_priority is not None else None
+        if self._rt is not None:
+            self.events.append(self._rt.enter())
         self._sentinel = _LinkSentinel(params.host, params.connect_timeout)
         try:
             self._connect()
         except BackendError:
             self._sentinel.close()
+            if self._rt is not None:
+                self._rt.restore()
             raise
         atexit.register(self.close)
 
@@ -405,7 +417,9 @@ class RTDEBackend:
                                "exiting") if p.hard_deadline is not None else None
         try:
             before = _thread_ids()
-            self.rtde_r = rtde_receive.RTDEReceiveInterface(p.host, p.control_rate, variables)
+            # ur_rtde's own real-time priority for its threads, above our loop's (its real-time example's order)
+            rt = min(self._rt.priority + 5, MAX_PRIORITY) if self._rt is not None and self._rt.granted else 0
+            self.rtde_r = rtde_receive.RTDEReceiveInterface(p.host, p.control_rate, variables, rt_priority=rt)
             self._rx_tids = _thread_ids() - before  # ur_rtde's receive thread(s): whose CPU wait excuses a silence
             if not self.rtde_r.isConnected():
                 raise BackendError(f"{p.host}: RTDE session started but no data arrived (ur_rtde gave up "
@@ -414,7 +428,7 @@ class RTDEBackend:
                 flags = p.control_flags
                 if flags is None:
                     flags = rtde_control.RTDEControlInterface.Flags.FLAG_UPLOAD_SCRIPT
-                self.rtde_c = rtde_control.RTDEControlInterface(p.host, p.control_rate, flags)
+                self.rtde_c = rtde_control.RTDEControlInterface(p.host, p.control_rate, flags, rt_priority=rt)
                 if not self.rtde_c.isProgramRunning():
                     raise BackendError(f"{p.host}: the ur_rtde control script is not running")
         except RuntimeError as exc:
@@ -574,10 +588,12 @@ class RTDEBackend:
     def timing_stats(self) -> dict[str, float | int]:
         """How the run's timing went (for the trace's meta): longest silence of the robot while we ran
         on time and longest tick (ms), our late ticks and polls, silences excused by our own threads
-        waiting for a CPU, and whether the peer is the emulator."""
+        waiting for a CPU, whether the peer is the emulator, and the SCHED_FIFO priority the loop ran at (None:
+        normal scheduling)."""
         return {"max_stale_ms": round(self.max_stale * 1e3, 1), "max_tick_ms": round(self.max_tick * 1e3, 1),
                 "late_ticks": self.late_ticks, "late_polls": self.late_polls, "starved": self.starved,
-                "emulated": bool(self._sentinel.emulated)}
+                "emulated": bool(self._sentinel.emulated),
+                "rt_priority": self._rt.priority if self._rt is not None and self._rt.granted else None}
 
     def command(self, q_target: np.ndarray) -> None:
         if self._failed is not None:
@@ -627,6 +643,8 @@ class RTDEBackend:
                 self.rtde_c.stopScript()
                 self.events.append("stopScript")
         self._disconnect()
+        if self._rt is not None:
+            self._rt.restore()
         if self.status in ("running", "connected"):
             self.status = "closed"
 
@@ -866,7 +884,7 @@ def _fmt(v) -> str:
 
 
 def params_from_scenario(scn, host: str, *, dry_run: bool = False, wrench_source: str = "auto",
-                         echo: Callable[[str], None] | None = None) -> RTDEParams:
+                         echo: Callable[[str], None] | None = None, rt_priority: int | None = None) -> RTDEParams:
     """RTDEParams with the scenario's control rate, force limit and servoJ lookahead/gain (from
     `scn.robot`, the same profile the simulation's servo model uses; other limits: safe defaults,
     or `safety.workspace_lo/hi`, `safety.max_joint_speed`, `safety.watchdog_periods` if the scenario
@@ -878,12 +896,13 @@ def params_from_scenario(scn, host: str, *, dry_run: bool = False, wrench_source
     # servoJ's smoothing from the scenario's robot profile (ideal: 0.1 s / 300, URScript's defaults)
     params = RTDEParams(host=host, control_rate=scn.timing.control_rate, wrench_source=wrench_source,
                         servo_lookahead=scn.robot.lookahead_time, servo_gain=scn.robot.gain,
-                        dry_run=dry_run, safety=safety, echo=echo)
+                        dry_run=dry_run, safety=safety, echo=echo, rt_priority=rt_priority)
     return params
 
 
 def from_scenario(scn, host: str, *, dry_run: bool = False, wrench_source: str = "auto",
-                  kinematics: Kinematics | None = None, echo: Callable[[str], None] | None = None) -> RTDEBackend:
+                  kinematics: Kinematics | None = None, echo: Callable[[str], None] | None = None,
+                  rt_priority: int | None = None) -> RTDEBackend:
     """An RTDEBackend (connected) with `params_from_scenario`'s parameters, and the scenario's arm and
     tool (kinematics and payload, as the control loop has them) unless `kinematics` is given."""
     from cfpc_mj.robot.estimator import tool_params_for
@@ -891,5 +910,6 @@ def from_scenario(scn, host: str, *, dry_run: bool = False, wrench_source: str =
 
     # kinematics_for decides when the scenario's arm or tool needs its own model (the default one otherwise)
     kinematics = kinematics or kinematics_for(scn)
-    return RTDEBackend(params_from_scenario(scn, host, dry_run=dry_run, wrench_source=wrench_source, echo=echo),
+    return RTDEBackend(params_from_scenario(scn, host, dry_run=dry_run, wrench_source=wrench_source, echo=echo,
+                                            rt_priority=rt_priority),
                        kinematics=kinematics, tool=tool_params_for(scn.grinder.tool_mass, scn.grinder.tool_com))

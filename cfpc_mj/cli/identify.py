@@ -11,6 +11,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cfpc_mj.cli.console import console, err_console, fail
+from cfpc_mj.rtde.realtime import check_priority
 
 #: Exit codes: 0 done, 2 bad input (nothing moved), 3 the robot or simulation stopped (what was measured
 #: is kept), 130 interrupted (Ctrl-C; what was measured is kept).
@@ -73,6 +74,9 @@ def identify(
                                           help="sim only: the world the simulated cell is in (a world file, "
                                                "unknown to identify; to test identify)"),
     seed: int | None = typer.Option(None, help="sim: sensor-noise seed (default: the scenario's)"),
+    rt_priority: int | None = typer.Option(None, "--rt-priority",
+                                           help="rtde: run the control loop under SCHED_FIFO at this priority "
+                                                "(1-99, e.g. 80; needs root or an rtprio limit)"),
 ) -> None:
     """Measure the cell's servo response, sensor and tool load (and, with --touch, the part) and write a world profile
     for it: OUT/world.yaml (`robot:` / `sensor:` any scenario can name: `robot: {profile: OUT/world.yaml}`),
@@ -91,6 +95,13 @@ def identify(
         fail("--host applies to --backend rtde only")
     if backend_kind == "rtde" and (sim_world is not None or seed is not None):
         fail("--sim-world and --seed apply to --backend sim only")
+    if rt_priority is not None:
+        if backend_kind != "rtde":
+            fail("--rt-priority applies to --backend rtde only")
+        try:
+            check_priority(rt_priority)
+        except ValueError as exc:
+            fail(str(exc))
     for name, val, lo in (("--max-joint-speed", max_joint_speed, 0.0), ("--rest-s", rest_s, 0.5),
                           ("--chirp-s", chirp_s, 2.0), ("--amplitude-mrad", amplitude_mrad, 0.0),
                           ("--touch-force", touch_force, 0.0), ("--touch-speed-mm", touch_speed_mm, 0.0),
@@ -150,7 +161,7 @@ def identify(
             console.print(f"  {escape(line)}")
         if backend_kind == "rtde":
             try:
-                be = _rtde_backend(scn, host, cfg, kin, dry_run=True)  # type: ignore[arg-type]
+                be = _rtde_backend(scn, host, cfg, kin, dry_run=True, rt_priority=rt_priority)  # type: ignore[arg-type]
                 try:
                     be.reset(plan.q0)  # a dry run: reports where the arm is, sends nothing
                 finally:
@@ -166,7 +177,7 @@ def identify(
     try:
         if backend_kind == "rtde":
             try:
-                backend = _rtde_backend(scn, host, cfg, kin, dry_run=False)  # type: ignore[arg-type]
+                backend = _rtde_backend(scn, host, cfg, kin, dry_run=False, rt_priority=rt_priority)  # type: ignore[arg-type]
             except BackendError as exc:
                 fail(str(exc))
         else:
@@ -188,15 +199,16 @@ def identify(
         raise typer.Exit(3)
 
 
-def _rtde_backend(scn, host: str, cfg, kin, dry_run: bool):
-    """An RTDEBackend with the scenario's servoJ settings and force limit, and identify's box and speed."""
+def _rtde_backend(scn, host: str, cfg, kin, dry_run: bool, rt_priority: int | None = None):
+    """An RTDEBackend with the scenario's servoJ settings and force limit, and identify's box and speed (its loop
+    under SCHED_FIFO at `rt_priority` if given)."""
     from dataclasses import replace
 
     from cfpc_mj.backends.rtde import RTDEBackend, params_from_scenario
     from cfpc_mj.robot.estimator import tool_params_for
 
     echo = (lambda msg: err_console.print(f"[bold]{escape(msg)}[/]")) if dry_run else None
-    p = params_from_scenario(scn, host, dry_run=dry_run, echo=echo)
+    p = params_from_scenario(scn, host, dry_run=dry_run, echo=echo, rt_priority=rt_priority)
     p = replace(p, safety=replace(p.safety, workspace_lo=tuple(cfg.box_lo), workspace_hi=tuple(cfg.box_hi),
                                   max_joint_speed=float(cfg.max_joint_speed)))
     return RTDEBackend(p, kinematics=kin, tool=tool_params_for(scn.grinder.tool_mass, scn.grinder.tool_com))

@@ -23,6 +23,7 @@ from cfpc_mj.cli.leaderboard import register as _register_leaderboard
 from cfpc_mj.cli.rtde import register as _register_rtde_commands
 from cfpc_mj.cli.validate import register as _register_validate
 from cfpc_mj.experiments.bench import DEFAULT_CONTROLLERS, DEFAULT_PROFILES, DEFAULT_SURFACES, SCENARIO_PARAMS
+from cfpc_mj.rtde.realtime import check_priority
 from cfpc_mj.scene.scenario import ScenarioError, apply_world, builtin_names, load_scenario
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -210,6 +211,9 @@ def run(
     backend_kind: str = typer.Option("sim", "--backend", help="sim | rtde (a real UR, or `cfpc-bench emulate`)"),
     host: str | None = typer.Option(None, help="robot address for --backend rtde"),
     dry_run: bool = typer.Option(False, "--dry-run", help="rtde: connect and stream state, never move"),
+    rt_priority: int | None = typer.Option(None, "--rt-priority",
+                                           help="rtde: run the control loop under SCHED_FIFO at this priority "
+                                                "(1-99, e.g. 80; needs root or an rtprio limit)"),
     world: Path | None = typer.Option(None, "--world", help="world file (cfpc-bench identify's world.yaml): its "
                                                           "robot, sensor and part stiffness replace the scenario's"),
 ) -> None:
@@ -228,6 +232,13 @@ def run(
         fail(str(exc))
     if seed is not None and seed < 0:
         fail(f"--seed must be an integer >= 0, got {seed}")
+    if rt_priority is not None:
+        if backend_kind != "rtde":
+            fail("--rt-priority applies to --backend rtde only")
+        try:
+            check_priority(rt_priority)
+        except ValueError as exc:
+            fail(str(exc))
     for name, val in (("--rate", rate), ("--duration", duration)):
         if val is not None and not (math.isfinite(val) and val > 0):
             fail(f"{name} must be a finite number > 0, got {val}")
@@ -260,14 +271,15 @@ def run(
         fail(str(exc))
     try:
         _run_locked(scn, controller, param, controller_config, selection, force_law, profile, out, rerun, rrd,
-                    backend_kind, host, dry_run)
+                    backend_kind, host, dry_run, rt_priority)
     finally:
         lock.release()
 
 
 def _run_locked(scn, controller: str, param: list[str] | None, controller_config: Path | None,
                 selection: str | None, force_law: str | None, profile: str | None, out: Path, rerun: bool,
-                rrd: Path | None, backend_kind: str, host: str | None, dry_run: bool) -> None:
+                rrd: Path | None, backend_kind: str, host: str | None, dry_run: bool,
+                rt_priority: int | None = None) -> None:
     """The body of `run` once its output folder is checked and locked."""
     from cfpc_mj.backends.base import BackendError
 
@@ -293,7 +305,7 @@ def _run_locked(scn, controller: str, param: list[str] | None, controller_config
 
     observers = []
     try:
-        backend = open_backend(backend_kind, scn, host, dry_run)  # None for sim
+        backend = open_backend(backend_kind, scn, host, dry_run, rt_priority=rt_priority)  # None for sim
     except (ValueError, BackendError) as exc:
         fail(str(exc))
     if rerun or rrd:

@@ -12,6 +12,7 @@ from rich.table import Table
 
 from cfpc_mj.backends.base import BackendError
 from cfpc_mj.cli.console import console, err_console, fail
+from cfpc_mj.rtde.realtime import check_priority
 
 
 def parse_version(text: str) -> tuple[int, int, int, int]:
@@ -27,18 +28,21 @@ def parse_version(text: str) -> tuple[int, int, int, int]:
 BACKENDS = ("sim", "rtde")
 
 
-def open_backend(kind: str, scn, host: str | None, dry_run: bool = False, wrench_source: str = "auto"):
-    """None for the simulator (the runner builds its own SimBackend), an RTDEBackend for `rtde`.
-    Raises ValueError for bad options and BackendError (clear message, < 2 s) when the robot is not
-    reachable."""
+def open_backend(kind: str, scn, host: str | None, dry_run: bool = False, wrench_source: str = "auto",
+                 rt_priority: int | None = None):
+    """None for the simulator (the runner builds its own SimBackend), an RTDEBackend for `rtde` (its control loop
+    under SCHED_FIFO at `rt_priority` if given). Raises ValueError for bad options and BackendError (clear
+    message, < 2 s) when the robot is not reachable."""
     if kind not in BACKENDS:
         raise ValueError(f"unknown backend {kind!r}; allowed: {', '.join(BACKENDS)}")
     if kind == "sim":
-        if host or dry_run:
-            raise ValueError("--host and --dry-run only apply to --backend rtde")
+        if host or dry_run or rt_priority is not None:
+            raise ValueError("--host, --dry-run and --rt-priority only apply to --backend rtde")
         return None
     if not host:
         raise ValueError("--backend rtde needs --host ROBOT_IP (127.0.0.1 for `cfpc-bench emulate`)")
+    if rt_priority is not None:
+        check_priority(rt_priority)
     if wrench_source not in ("auto", "ft_raw", "tcp_force"):
         raise ValueError(f"unknown wrench source {wrench_source!r}; allowed: auto, ft_raw, tcp_force")
     from rich.markup import escape
@@ -47,7 +51,7 @@ def open_backend(kind: str, scn, host: str | None, dry_run: bool = False, wrench
 
     # a dry run says on the console where the arm is and what a real run would do first (issue 25)
     echo = (lambda msg: err_console.print(f"[bold]{escape(msg)}[/]")) if dry_run else None
-    return from_scenario(scn, host, dry_run=dry_run, wrench_source=wrench_source, echo=echo)
+    return from_scenario(scn, host, dry_run=dry_run, wrench_source=wrench_source, echo=echo, rt_priority=rt_priority)
 
 
 def emulate(
@@ -63,6 +67,10 @@ def emulate(
     silent: bool = typer.Option(False, help="fault: accept connections and never answer"),
     world: Path | None = typer.Option(None, help="a hidden world file (robot, sensor, part stiffness) for the "
                                                  "simulated cell, e.g. to test `cfpc-bench identify`"),
+    rt_priority: int | None = typer.Option(None, "--rt-priority",
+                                           help="run the emulated control box under SCHED_FIFO at this priority "
+                                                "(1-99; a real one is a computer of its own): keeps its clock on "
+                                                "a busy machine"),
 ) -> None:
     """Serve a simulated UR on RTDE/dashboard/script ports (30004/29999/30003) for `run --backend rtde`."""
     from cfpc_mj.emulator.server import EmulatorConfig, Faults, serve
@@ -71,6 +79,11 @@ def emulate(
         parsed = parse_version(version)
     except ValueError as exc:
         fail(str(exc))
+    if rt_priority is not None:
+        try:
+            check_priority(rt_priority)
+        except ValueError as exc:
+            fail(str(exc))
     for name, val, low in (("--lifetime", lifetime, "> 0"), ("--drop-after", drop_after, ">= 0"),
                            ("--late-after", late_after, ">= 0"), ("--late-gap", late_gap, "> 0"),
                            ("--spike-after", spike_after, ">= 0"), ("--spike-force", spike_force, ">= 0")):
@@ -92,7 +105,7 @@ def emulate(
         except ScenarioError as exc:
             fail(f"--world: {exc}")
     cfg = EmulatorConfig(host=host, version=parsed, scenario=scenario, lifetime=lifetime,
-                         world=str(world) if world is not None else None,
+                         world=str(world) if world is not None else None, rt_priority=rt_priority,
                          faults=Faults(drop_after=drop_after, late_after=late_after, late_gap=late_gap,
                                        spike_after=spike_after, spike_force=spike_force, silent=silent))
     try:

@@ -62,6 +62,7 @@ from cfpc_mj.backends.base import ProtectiveStop
 from cfpc_mj.robot.estimator import GravityCompensator, ToolParams
 from cfpc_mj.rtde import protocol as P
 from cfpc_mj.rtde import signals, variables
+from cfpc_mj.rtde.realtime import FifoScheduling, check_priority
 from cfpc_mj.rtde.signals import IOState
 
 RTDE_PORT = 30004
@@ -254,7 +255,11 @@ class EmulatorConfig:
     lifetime: exit after this many s (None: run until SIGTERM/SIGINT) so a stuck test cannot leak it.
     log_recipes: echo every recipe a client sets up (`RECIPE O|I id freq names`).
     world: a world file (cfpc_mj.scene.scenario.load_world: `robot:`, `sensor:`, `surface:` k_e) the
-    simulated arm runs in instead of the scenario's own (`--world`: a hidden world for `identify`)."""
+    simulated arm runs in instead of the scenario's own (`--world`: a hidden world for `identify`).
+    rt_priority: run the whole emulator (physics, data stream, servers) under SCHED_FIFO at this priority (1-99):
+    a real control box is a computer of its own, and this one shares the machine with its client and whatever
+    else runs; on a busy machine a time-shared physics thread falls behind and catches up in bursts, which
+    the client reads as extra delay (cfpc_mj.rtde.realtime). None: normal scheduling."""
 
     host: str = "127.0.0.1"
     version: tuple[int, int, int, int] = (5, 15, 0, 11)
@@ -264,6 +269,7 @@ class EmulatorConfig:
     serial: str = "20235500001"
     lifetime: float | None = None
     log_recipes: bool = False
+    rt_priority: int | None = None
     faults: Faults = field(default_factory=Faults)
     ports: tuple[int, int, int] = (RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT)
 
@@ -819,6 +825,8 @@ def serve(cfg: EmulatorConfig, echo: Callable[[str], None] = print) -> int:
     # The default 5 ms GIL switch interval would let one busy thread delay the 2 ms data stream.
     sys.setswitchinterval(0.0002)
     emu = Emulator(cfg, echo=lambda s: (echo(s), sys.stdout.flush()))
+    if cfg.rt_priority is not None:  # before start(): its threads inherit the policy
+        echo(f"REALTIME {FifoScheduling(cfg.rt_priority).enter()}")
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
@@ -861,13 +869,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--silent", action="store_true")
     ap.add_argument("--stall-setup", action="store_true")
     ap.add_argument("--log-recipes", action="store_true")
+    ap.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO priority (1-99) for the whole emulator")
     a = ap.parse_args(argv)
     parts = [int(x) for x in a.version.split(".")] + [0, 0, 0]
     faults = Faults(drop_after=_opt(a.drop_after), late_after=_opt(a.late_after), late_gap=a.late_gap,
                     spike_after=_opt(a.spike_after), spike_force=a.spike_force, silent=a.silent,
                     stall_setup=a.stall_setup)
     cfg = EmulatorConfig(host=a.host, version=tuple(parts[:4]), scenario=a.scenario,  # type: ignore[arg-type]
-                         world=a.world, lifetime=a.lifetime, log_recipes=a.log_recipes, faults=faults)
+                         world=a.world, lifetime=a.lifetime, log_recipes=a.log_recipes, faults=faults,
+                         rt_priority=a.rt_priority)
+    if cfg.rt_priority is not None:
+        try:
+            check_priority(cfg.rt_priority)
+        except ValueError as exc:
+            print(f"ERROR {exc}")
+            sys.stdout.flush()
+            return 2
     if cfg.world is not None:  # a bad world file: one line, exit 2, before anything listens
         from cfpc_mj.scene.scenario import ScenarioError, apply_world, load_scenario
 
