@@ -411,5 +411,7 @@ def test_fit_primitives_on_synthetic_data():
     assert abs(tl["mass"] / 1.8 - 1) < 0.01 and np.allclose(tl["com"], tool.com, atol=5e-4)
     assert np.allclose(tl["bias"], bias, atol=0.05) and tl["mass_se"] < 0.01
     assert fit.fit_tool_load(Rs[:1] * 3, W[:1] * 3) is None  # one orientation: mass and bias inseparable
-    fields, _ = fit.servoj_fields(0.012, 0.03, 500.0, 0.03)
-    assert fields["delay_cycles"] == 6 and abs(0.03 * math.sqrt(300 / fields["gain"]) - 0.03) < 1e-6
+    assert fit.delay_cycles(0.012, 500.0) == (6, [])  # whole 2 ms cycles of the control box
+    cycles, notes = fit.delay_cycles(0.0127, 500.0)  # 0.35 cycle off the nearest: said
+    assert cycles == 6 and notes == ["delay 12.7 ms rounded to 6 cycles of 2 ms"]
+    assert fit.delay_cycles(0.1, 500.0)[0] == 20  # the scenario's range

@@ -364,32 +364,6 @@ def fit_servo_model(q_ideal: np.ndarray, q_actual: np.ndarray, dt: float, upsamp
                     float(np.std(taus, ddof=1)) if len(taus) > 1 else 0.0)
 
 
-def servoj_fields(delay_s: float, tau_s: float, cycle_hz: float, lookahead: float,
-                  gain_range: tuple[float, float] = (100.0, 2000.0),
-                  lookahead_range: tuple[float, float] = (0.03, 0.2),
-                  gain_ref: float = 300.0) -> tuple[dict, list[str]]:
-    """The scenario `robot:` fields of the ur-servoj model for a fitted delay and smoothing: delay_cycles
-    at cycle_hz, and tau = lookahead * sqrt(gain_ref / gain) with the lookahead kept at `lookahead` (the
-    setting identify sent) and the gain solved for, unless the gain leaves its range (then the lookahead
-    moves). Returns (fields, notes on what could not be matched)."""
-    cycles, notes = delay_cycles(delay_s, cycle_hz)
-    la = lookahead
-    gain = gain_ref * (la / tau_s) ** 2
-    if not gain_range[0] <= gain <= gain_range[1]:
-        gain = min(max(gain, gain_range[0]), gain_range[1])
-        la = tau_s / math.sqrt(gain_ref / gain)
-        if not lookahead_range[0] <= la <= lookahead_range[1]:
-            la = min(max(la, lookahead_range[0]), lookahead_range[1])
-            notes.append(f"smoothing tau {tau_s * 1e3:.1f} ms is outside what the model can represent "
-                         f"({lookahead_range[0] * math.sqrt(gain_ref / gain_range[1]) * 1e3:.1f}-"
-                         f"{lookahead_range[1] * math.sqrt(gain_ref / gain_range[0]) * 1e3:.0f} ms); clipped")
-        else:
-            notes.append(f"the gain for tau {tau_s * 1e3:.1f} ms at lookahead {lookahead:g} s would leave "
-                         f"[{gain_range[0]:g}, {gain_range[1]:g}]: lookahead set to {la:.4f} s instead")
-    return dict(servo="ur-servoj", cycle_hz=float(cycle_hz), delay_cycles=cycles,
-                lookahead_time=round(float(la), 5), gain=round(float(gain), 2)), notes
-
-
 def delay_cycles(delay_s: float, cycle_hz: float) -> tuple[int, list[str]]:
     """A fitted transport delay (s) as whole control-box cycles (0-20, the scenario's range), and a note
     when rounding moves it by more than a quarter cycle."""
@@ -491,5 +465,5 @@ def _skew(v: np.ndarray) -> np.ndarray:
 
 __all__ = ["Figure", "ServoFit", "apply_servo_model", "bandwidth_from_response", "command_stamps", "confidence",
            "delay_cycles", "fit_servo_model", "fit_stiffness", "fit_tool_load", "frequency_response", "held_on_grid",
-           "lowpass_psd_fit", "on_grid", "quantisation_step", "sensor_at_rest", "servoj_fields", "step_delays",
+           "lowpass_psd_fit", "on_grid", "quantisation_step", "sensor_at_rest", "step_delays",
            "unique_samples"]
