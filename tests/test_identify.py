@@ -325,11 +325,10 @@ def fresh_host() -> str:
 #: machine's latency threatens most) also in CI's busy pass (`realtime`): one is the stress test, three
 #: would be 2 minutes more of CI for the same question.
 RTDE_WORLDS = [pytest.param(w, marks=pytest.mark.realtime) if w.startswith("fast") else w for w in WORLDS]
-#: SCHED_FIFO priorities (`--rt-priority`, cfpc_mj.rtde.realtime) of the emulated control box and, below it, the
-#: client's loop: time-shared beside busy processes, the emulator's physics falls behind and catches up in bursts
-#: and the client's targets arrive late, both read as servo delay (the slow world's came out 17 % long with the
-#: machine loaded by a test run, two spinning processes and a second emulator)
-EMULATOR_RT = ["--rt-priority", "40"]
+#: The client's loop under SCHED_FIFO (`--rt-priority`, cfpc_mj.rtde.realtime), below the emulator's
+#: (test_rtde_emulator.EMULATOR_RT_PRIORITY): time-shared beside busy processes its targets reach the emulated arm
+#: late, read as servo delay (the slow world's came out 17 % long with the machine loaded by a test run, two
+#: spinning processes and a second emulator, both sides time-shared)
 CLIENT_RT = ["--rt-priority", "20"]
 
 
@@ -339,7 +338,7 @@ CLIENT_RT = ["--rt-priority", "20"]
 def test_identify_recovers_a_hidden_world_over_rtde(name, tmp_path, base, kin):
     w = load_world(DATA / f"{name}.yaml")
     poses = [] if "tool" in w else ["--no-poses"]  # real time: ~12 s a world; the one with its own tool
-    with EmulatorProcess(fresh_host(), "--world", str(DATA / f"{name}.yaml"), *EMULATOR_RT, lifetime=90.0) as emu:
+    with EmulatorProcess(fresh_host(), "--world", str(DATA / f"{name}.yaml"), lifetime=90.0) as emu:
         res = runner.invoke(app, ["identify", "--backend", "rtde", "--host", emu.host, "--out", str(tmp_path),
                                   *FAST, *poses, *CLIENT_RT])
     assert res.exit_code == 0, res.output + "\n".join(emu.lines[-20:])

@@ -68,7 +68,7 @@ from cfpc_mj.loop.trace import Trace
 from cfpc_mj.scene.scenario import apply_world, load_scenario, load_world
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_identify import CLIENT_RT, DATA, EMULATOR_RT, WORLDS, fresh_host, needs_ur_rtde  # noqa: E402
+from test_identify import CLIENT_RT, DATA, WORLDS, fresh_host, needs_ur_rtde  # noqa: E402
 from test_rtde_emulator import EmulatorProcess  # noqa: E402
 
 #: identify's options (test_identify's, a little shorter: the servo figures are not checked here)
@@ -143,7 +143,7 @@ def test_a_run_in_the_identified_world_reproduces_the_emulated_run(name, tmp_pat
     # the tool's load only where the hidden world has a tool of its own (the poses take ~20 s of real time)
     poses = [] if "tool" in load_world(hidden) else ["--no-poses"]
     rt = CLIENT_RT
-    with EmulatorProcess(fresh_host(), "--world", str(hidden), *EMULATOR_RT, lifetime=150.0) as emu:
+    with EmulatorProcess(fresh_host(), "--world", str(hidden), lifetime=150.0) as emu:
         _invoke(["identify", "--backend", "rtde", "--host", emu.host, "--out", str(tmp_path / "id"), *IDENTIFY,
                  *poses, *rt], label=f"{name} identify")
         world = tmp_path / "id" / "world.yaml"

@@ -3,7 +3,10 @@
 The emulator always runs as a separate process (ur_rtde's constructors hold the GIL), on its own
 127.x.y.z address so tests never collide on the fixed ports 30004/29999/30003, with a lifetime so a
 stuck test cannot leak it. Fault times count from the emulator's first servoJ (RTDEBackend.reset
-streams servoJ for about 0.5 s before the loop starts).
+streams servoJ for about 0.5 s before the loop starts). It runs under SCHED_FIFO (`emulate --rt-priority`,
+EMULATOR_RT_PRIORITY): a real control box is a computer of its own, and time-shared beside busy processes the
+emulator's physics falls behind and catches up in bursts, its stream stalls, and the client reads that as delay
+or a silent robot (cfpc_mj.rtde.realtime). Where SCHED_FIFO is refused it runs at normal priority.
 """
 
 from __future__ import annotations
@@ -33,6 +36,8 @@ from cfpc_mj.backends.rtde import RTDEBackend, RTDEParams  # noqa: E402
 from cfpc_mj.robot.kinematics import Kinematics  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+#: SCHED_FIFO priority of every emulator the tests start (None: normal scheduling)
+EMULATOR_RT_PRIORITY: int | None = 40
 RECORDED = Path(__file__).parent / "data" / "ur_rtde_1_6_5_recipes.json"
 _counter = itertools.count(1)
 
@@ -46,9 +51,11 @@ def fresh_host() -> str:
 class EmulatorProcess:
     """`with EmulatorProcess(host, "--drop-after", "1") as emu:`; emu.lines is its stdout so far."""
 
-    def __init__(self, host: str, *args: str, lifetime: float = 120.0, ready_timeout: float = 60.0) -> None:
+    def __init__(self, host: str, *args: str, lifetime: float = 120.0, ready_timeout: float = 60.0,
+                 rt_priority: int | None = EMULATOR_RT_PRIORITY) -> None:
         self.host = host
-        self.args = ["--host", host, "--lifetime", str(lifetime), *args]
+        rt = ["--rt-priority", str(rt_priority)] if rt_priority is not None else []
+        self.args = ["--host", host, "--lifetime", str(lifetime), *rt, *args]
         self.ready_timeout = ready_timeout
         self.lines: list[str] = []
         self.proc: subprocess.Popen[str] | None = None
