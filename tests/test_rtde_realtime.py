@@ -61,3 +61,24 @@ def test_the_cli_refuses_a_bad_priority_and_one_without_the_robot():
 def test_the_emulator_refuses_a_bad_priority_before_it_listens(capsys):
     assert emulator_main(["--rt-priority", "0", "--lifetime", "1"]) == 2
     assert "ERROR --rt-priority must be an integer from 1 to 99" in capsys.readouterr().out
+
+
+def test_a_refused_priority_is_said_on_the_console_and_nothing_changes(monkeypatch, capsys):
+    from types import SimpleNamespace
+
+    from cfpc_mj.cli.rtde import warn_if_time_shared
+
+    def refuse(*_args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)  # as for a user without CAP_SYS_NICE
+    fifo = FifoScheduling(50)
+    note = fifo.enter()
+    assert not fifo.granted and note.startswith("real-time priority 50 refused") and "normal scheduling" in note
+    fifo.restore()  # nothing to restore
+    # the backend records it (timing_stats' rt_priority None, its scheduling line); the CLI warns
+    backend = SimpleNamespace(timing_stats={"rt_priority": None}, scheduling=note)
+    warn_if_time_shared(backend, 50)
+    assert f"warning: {note}" in " ".join(capsys.readouterr().err.split())
+    warn_if_time_shared(backend, None)  # not asked for: nothing said
+    assert capsys.readouterr().err == ""

@@ -393,8 +393,10 @@ class RTDEBackend:
         self.wrench_source = src
         # before ur_rtde starts its threads: they inherit the policy (and get their own priority below)
         self._rt = FifoScheduling(params.rt_priority) if params.rt_priority is not None else None
+        self.scheduling = "normal scheduling"  #: how the loop is scheduled, one line (a refusal says why)
         if self._rt is not None:
-            self.events.append(self._rt.enter())
+            self.scheduling = self._rt.enter()
+            self.events.append(self.scheduling)
         self._sentinel = _LinkSentinel(params.host, params.connect_timeout)
         try:
             self._connect()

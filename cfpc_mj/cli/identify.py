@@ -205,13 +205,16 @@ def _rtde_backend(scn, host: str, cfg, kin, dry_run: bool, rt_priority: int | No
     from dataclasses import replace
 
     from cfpc_mj.backends.rtde import RTDEBackend, params_from_scenario
+    from cfpc_mj.cli.rtde import warn_if_time_shared
     from cfpc_mj.robot.estimator import tool_params_for
 
     echo = (lambda msg: err_console.print(f"[bold]{escape(msg)}[/]")) if dry_run else None
     p = params_from_scenario(scn, host, dry_run=dry_run, echo=echo, rt_priority=rt_priority)
     p = replace(p, safety=replace(p.safety, workspace_lo=tuple(cfg.box_lo), workspace_hi=tuple(cfg.box_hi),
                                   max_joint_speed=float(cfg.max_joint_speed)))
-    return RTDEBackend(p, kinematics=kin, tool=tool_params_for(scn.grinder.tool_mass, scn.grinder.tool_com))
+    backend = RTDEBackend(p, kinematics=kin, tool=tool_params_for(scn.grinder.tool_mass, scn.grinder.tool_com))
+    warn_if_time_shared(backend, rt_priority)
+    return backend
 
 
 def _print_summary(s: dict, out: Path) -> None:

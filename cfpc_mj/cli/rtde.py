@@ -45,13 +45,20 @@ def open_backend(kind: str, scn, host: str | None, dry_run: bool = False, wrench
         check_priority(rt_priority)
     if wrench_source not in ("auto", "ft_raw", "tcp_force"):
         raise ValueError(f"unknown wrench source {wrench_source!r}; allowed: auto, ft_raw, tcp_force")
-    from rich.markup import escape
-
     from cfpc_mj.backends.rtde import from_scenario
 
     # a dry run says on the console where the arm is and what a real run would do first (issue 25)
     echo = (lambda msg: err_console.print(f"[bold]{escape(msg)}[/]")) if dry_run else None
-    return from_scenario(scn, host, dry_run=dry_run, wrench_source=wrench_source, echo=echo, rt_priority=rt_priority)
+    backend = from_scenario(scn, host, dry_run=dry_run, wrench_source=wrench_source, echo=echo,
+                            rt_priority=rt_priority)
+    warn_if_time_shared(backend, rt_priority)
+    return backend
+
+
+def warn_if_time_shared(backend, rt_priority: int | None) -> None:
+    """A console warning when --rt-priority was asked for and refused: the run goes on, time-shared."""
+    if rt_priority is not None and backend.timing_stats["rt_priority"] is None:
+        err_console.print(f"[yellow]warning:[/] {escape(backend.scheduling)}")
 
 
 def emulate(
