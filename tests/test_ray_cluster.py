@@ -217,43 +217,46 @@ sys.stdin.read()
 
 
 def test_a_killed_worker_node_costs_only_its_cases(cluster, tmp_path, pooled):
-    """Kill the worker node's processes by PID once it runs cases: its cases run again on the head,
-    the matrix completes with every case once, and the metrics are the pool's. A new worker node
-    replaces the dead one afterwards. Deterministic on a busy machine: the head's CPU is held until the
-    kill, so the worker node is sure to get the cases (it once lost a race with the head for all four)."""
+    """Kill the worker node's processes by PID when its first case comes back: the cases it still held run
+    again on the head, the matrix completes with every case once, and the metrics are the pool's. A new worker
+    node replaces the dead one afterwards.
+
+    Deterministic on a busy machine: the head's CPU is held until the kill, so every case goes to the worker
+    node (it once lost a race with the head for all four), and the kill waits for a result, not for the node's
+    process count to grow (that count, taken as the baseline before the run, can still include the previous
+    test's idle workers on a loaded machine: the node was then never killed)."""
     import subprocess
     import sys
-    import threading
 
     cases = _cases(4)
-    idle = len(cluster.node_pids(1))  # ray start, raylet, agents
     killed: set[int] = set()
+    first_on_node: list[bool] = []
+    on_head: list[bool] = []  # for each later result: the head ran it
     hold = subprocess.Popen([sys.executable, "-c", HOLD_HEAD, cluster.address], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, text=True, env=cluster.env())
-    stop = threading.Event()
 
-    def kill_once_it_runs_cases() -> None:
-        while not stop.wait(0.05):
-            if len(cluster.node_pids(1)) > idle:  # the worker node has case workers
-                killed.update(cluster.kill_node(1))
-                hold.stdin.close()  # the head's CPU is free: the lost cases run there
-                return
+    def kill_at_its_first_result(r) -> None:
+        if killed:
+            on_head.append(r.worker in cluster.node_pids(0))
+            return
+        # the node runs one case at a time (1 CPU) and the head none: at least two of the four are still its
+        first_on_node.append(r.worker in cluster.node_pids(1))
+        killed.update(cluster.kill_node(1))
+        hold.stdin.close()  # the head's CPU is free: the lost cases run there
 
     out = tmp_path / "kill"
-    killer = threading.Thread(target=kill_once_it_runs_cases, daemon=True)
     try:
         assert hold.stdout.readline().strip() == "held", "could not hold the head's CPU"
-        killer.start()
-        summary = bench.bench(cases, out, ray=cluster.address)
+        summary = bench.bench(cases, out, ray=cluster.address, on_result=kill_at_its_first_result)
     finally:
-        stop.set()
-        killer.join(timeout=30)
         if hold.poll() is None:
             hold.kill()
         hold.wait(timeout=30)
         if killed:
             cluster.restart_worker(1)
+    assert first_on_node == [True], "the first case did not run on the worker node although the head was held"
     assert killed, "the worker node was never killed"
+    assert on_head and all(on_head), f"the cases after the kill did not all run on the head: {on_head}"
     recs = bench.load_results(out / "results.jsonl")
     assert sorted(r.case.key for r in recs) == sorted(c.key for c in cases)  # each case once
     assert all(r.status == "ok" for r in recs), [r.reason for r in recs if r.status != "ok"]
