@@ -142,12 +142,11 @@ def test_a_run_in_the_identified_world_reproduces_the_emulated_run(name, tmp_pat
     hidden = DATA / f"{name}.yaml"
     # the tool's load only where the hidden world has a tool of its own (the poses take ~20 s of real time)
     poses = [] if "tool" in load_world(hidden) else ["--no-poses"]
-    rt = CLIENT_RT
     with EmulatorProcess(fresh_host(), "--world", str(hidden), lifetime=150.0) as emu:
         _invoke(["identify", "--backend", "rtde", "--host", emu.host, "--out", str(tmp_path / "id"), *IDENTIFY,
-                 *poses, *rt], label=f"{name} identify")
+                 *poses, *CLIENT_RT], label=f"{name} identify")
         world = tmp_path / "id" / "world.yaml"
-        robot_run(["run", *RUN, "--backend", "rtde", "--host", emu.host, "--world", str(world), *rt],
+        robot_run(["run", *RUN, "--backend", "rtde", "--host", emu.host, "--world", str(world), *CLIENT_RT],
                   tmp_path / "robot", f"{name} robot run")
         print(f"\n{name}: emulator {emu.find('REALTIME')}")
     _invoke(["run", *RUN, "--world", str(world), "--out", str(tmp_path / "sim")], RUN_DONE, f"{name} sim run")

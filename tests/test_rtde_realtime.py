@@ -32,6 +32,7 @@ def test_fifo_holds_the_thread_and_the_threads_it_starts_then_restores():
             assert "refused" in note and (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
             pytest.skip(f"SCHED_FIFO not permitted here: {note}")
         assert note == "real-time scheduling: SCHED_FIFO priority 7"
+        assert fifo.granted_priority == 7
         assert os.sched_getscheduler(0) == os.SCHED_FIFO and os.sched_getparam(0).sched_priority == 7
         seen: list[tuple[int, int]] = []  # a thread started meanwhile (as ur_rtde's receive thread is)
         t = threading.Thread(target=lambda: seen.append((os.sched_getscheduler(0),
@@ -42,6 +43,7 @@ def test_fifo_holds_the_thread_and_the_threads_it_starts_then_restores():
     finally:
         fifo.restore()
     assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    assert fifo.granted_priority == 7  # what the thread ran at, still said after restore
     fifo.restore()  # twice is harmless
 
 
@@ -75,9 +77,10 @@ def test_a_refused_priority_is_said_on_the_console_and_nothing_changes(monkeypat
     fifo = FifoScheduling(50)
     note = fifo.enter()
     assert not fifo.granted and note.startswith("real-time priority 50 refused") and "normal scheduling" in note
+    assert fifo.granted_priority is None
     fifo.restore()  # nothing to restore
-    # the backend records it (timing_stats' rt_priority None, its scheduling line); the CLI warns
-    backend = SimpleNamespace(timing_stats={"rt_priority": None}, scheduling=note)
+    # the backend records it (its rt_priority None, its scheduling line); the CLI warns
+    backend = SimpleNamespace(rt_priority=None, scheduling=note)
     warn_if_time_shared(backend, 50)
     assert f"warning: {note}" in " ".join(capsys.readouterr().err.split())
     warn_if_time_shared(backend, None)  # not asked for: nothing said

@@ -420,7 +420,7 @@ class RTDEBackend:
         try:
             before = _thread_ids()
             # ur_rtde's own real-time priority for its threads, above our loop's (its real-time example's order)
-            rt = min(self._rt.priority + 5, MAX_PRIORITY) if self._rt is not None and self._rt.granted else 0
+            rt = min(self.rt_priority + 5, MAX_PRIORITY) if self.rt_priority is not None else 0
             self.rtde_r = rtde_receive.RTDEReceiveInterface(p.host, p.control_rate, variables, rt_priority=rt)
             self._rx_tids = _thread_ids() - before  # ur_rtde's receive thread(s): whose CPU wait excuses a silence
             if not self.rtde_r.isConnected():
@@ -587,6 +587,11 @@ class RTDEBackend:
                    f"stream servoJ at {self.params.control_rate:g} Hz")
 
     @property
+    def rt_priority(self) -> int | None:
+        """The SCHED_FIFO priority the control loop runs at; None: normal scheduling (not asked for, or refused)."""
+        return self._rt.granted_priority if self._rt is not None else None
+
+    @property
     def timing_stats(self) -> dict[str, float | int]:
         """How the run's timing went (for the trace's meta): longest silence of the robot while we ran
         on time and longest tick (ms), our late ticks and polls, silences excused by our own threads
@@ -595,7 +600,7 @@ class RTDEBackend:
         return {"max_stale_ms": round(self.max_stale * 1e3, 1), "max_tick_ms": round(self.max_tick * 1e3, 1),
                 "late_ticks": self.late_ticks, "late_polls": self.late_polls, "starved": self.starved,
                 "emulated": bool(self._sentinel.emulated),
-                "rt_priority": self._rt.priority if self._rt is not None and self._rt.granted else None}
+                "rt_priority": self.rt_priority}
 
     def command(self, q_target: np.ndarray) -> None:
         if self._failed is not None:

@@ -11,7 +11,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cfpc_mj.cli.console import console, err_console, fail
-from cfpc_mj.rtde.realtime import check_priority
+from cfpc_mj.cli.rtde import check_rt_priority_option, warn_if_time_shared
 
 #: Exit codes: 0 done, 2 bad input (nothing moved), 3 the robot or simulation stopped (what was measured
 #: is kept), 130 interrupted (Ctrl-C; what was measured is kept).
@@ -95,13 +95,7 @@ def identify(
         fail("--host applies to --backend rtde only")
     if backend_kind == "rtde" and (sim_world is not None or seed is not None):
         fail("--sim-world and --seed apply to --backend sim only")
-    if rt_priority is not None:
-        if backend_kind != "rtde":
-            fail("--rt-priority applies to --backend rtde only")
-        try:
-            check_priority(rt_priority)
-        except ValueError as exc:
-            fail(str(exc))
+    check_rt_priority_option(rt_priority, backend_kind)
     for name, val, lo in (("--max-joint-speed", max_joint_speed, 0.0), ("--rest-s", rest_s, 0.5),
                           ("--chirp-s", chirp_s, 2.0), ("--amplitude-mrad", amplitude_mrad, 0.0),
                           ("--touch-force", touch_force, 0.0), ("--touch-speed-mm", touch_speed_mm, 0.0),
@@ -205,7 +199,6 @@ def _rtde_backend(scn, host: str, cfg, kin, dry_run: bool, rt_priority: int | No
     from dataclasses import replace
 
     from cfpc_mj.backends.rtde import RTDEBackend, params_from_scenario
-    from cfpc_mj.cli.rtde import warn_if_time_shared
     from cfpc_mj.robot.estimator import tool_params_for
 
     echo = (lambda msg: err_console.print(f"[bold]{escape(msg)}[/]")) if dry_run else None

@@ -20,10 +20,10 @@ from cfpc_mj.cli.bench import bench_main, compare_main, sweep_main
 from cfpc_mj.cli.console import console, err_console, fail
 from cfpc_mj.cli.identify import register as _register_identify
 from cfpc_mj.cli.leaderboard import register as _register_leaderboard
+from cfpc_mj.cli.rtde import check_rt_priority_option
 from cfpc_mj.cli.rtde import register as _register_rtde_commands
 from cfpc_mj.cli.validate import register as _register_validate
 from cfpc_mj.experiments.bench import DEFAULT_CONTROLLERS, DEFAULT_PROFILES, DEFAULT_SURFACES, SCENARIO_PARAMS
-from cfpc_mj.rtde.realtime import check_priority
 from cfpc_mj.scene.scenario import ScenarioError, apply_world, builtin_names, load_scenario
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -232,13 +232,7 @@ def run(
         fail(str(exc))
     if seed is not None and seed < 0:
         fail(f"--seed must be an integer >= 0, got {seed}")
-    if rt_priority is not None:
-        if backend_kind != "rtde":
-            fail("--rt-priority applies to --backend rtde only")
-        try:
-            check_priority(rt_priority)
-        except ValueError as exc:
-            fail(str(exc))
+    check_rt_priority_option(rt_priority, backend_kind)
     for name, val in (("--rate", rate), ("--duration", duration)):
         if val is not None and not (math.isfinite(val) and val > 0):
             fail(f"{name} must be a finite number > 0, got {val}")

@@ -55,9 +55,22 @@ def open_backend(kind: str, scn, host: str | None, dry_run: bool = False, wrench
     return backend
 
 
+def check_rt_priority_option(rt_priority: int | None, backend_kind: str | None = None) -> None:
+    """Exit 2 (via `fail`) when --rt-priority is given with a backend other than rtde, or outside 1-99.
+    `backend_kind` None: the command has no backend choice (`emulate`)."""
+    if rt_priority is None:
+        return
+    if backend_kind is not None and backend_kind != "rtde":
+        fail("--rt-priority applies to --backend rtde only")
+    try:
+        check_priority(rt_priority)
+    except ValueError as exc:
+        fail(str(exc))
+
+
 def warn_if_time_shared(backend, rt_priority: int | None) -> None:
     """A console warning when --rt-priority was asked for and refused: the run goes on, time-shared."""
-    if rt_priority is not None and backend.timing_stats["rt_priority"] is None:
+    if rt_priority is not None and backend.rt_priority is None:
         err_console.print(f"[yellow]warning:[/] {escape(backend.scheduling)}")
 
 
@@ -86,11 +99,7 @@ def emulate(
         parsed = parse_version(version)
     except ValueError as exc:
         fail(str(exc))
-    if rt_priority is not None:
-        try:
-            check_priority(rt_priority)
-        except ValueError as exc:
-            fail(str(exc))
+    check_rt_priority_option(rt_priority)
     for name, val, low in (("--lifetime", lifetime, "> 0"), ("--drop-after", drop_after, ">= 0"),
                            ("--late-after", late_after, ">= 0"), ("--late-gap", late_gap, "> 0"),
                            ("--spike-after", spike_after, ">= 0"), ("--spike-force", spike_force, ">= 0")):

@@ -55,6 +55,12 @@ class FifoScheduling:
         self._tid, self._old, self.granted = threading.get_native_id(), old, True
         return f"real-time scheduling: SCHED_FIFO priority {self.priority}"
 
+    @property
+    def granted_priority(self) -> int | None:
+        """The SCHED_FIFO priority `enter` was granted (still after `restore`: what the thread ran at); None when
+        refused or not entered."""
+        return self.priority if self.granted else None
+
     def restore(self) -> None:
         """The entering thread back on its old policy (from any thread; safe to call twice)."""
         if self._tid is None or self._old is None:
