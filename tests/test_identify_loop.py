@@ -70,6 +70,7 @@ from cfpc_mj.scene.scenario import apply_world, load_scenario, load_world
 sys.path.insert(0, str(Path(__file__).parent))
 from test_identify import CLIENT_RT, DATA, WORLDS, fresh_host, needs_ur_rtde  # noqa: E402
 from test_rtde_emulator import EmulatorProcess  # noqa: E402
+from vm_steal import Section, real_time_section, unless_frozen  # noqa: E402
 
 #: identify's options (test_identify's, a little shorter: the servo figures are not checked here)
 IDENTIFY = ["--rest-s", "2.0", "--chirp-s", "4", "--touch", "--touch-force", "15", "--touch-clearance-mm", "1",
@@ -142,7 +143,13 @@ def test_a_run_in_the_identified_world_reproduces_the_emulated_run(name, tmp_pat
     hidden = DATA / f"{name}.yaml"
     # the tool's load only where the hidden world has a tool of its own (the poses take ~20 s of real time)
     poses = [] if "tool" in load_world(hidden) else ["--no-poses"]
-    with EmulatorProcess(fresh_host(), "--world", str(hidden), lifetime=150.0) as emu:
+    rt = Section()
+    with unless_frozen(rt):
+        _compare_in_the_identified_world(name, hidden, poses, rt, tmp_path)
+
+
+def _compare_in_the_identified_world(name: str, hidden: Path, poses: list[str], rt: Section, tmp_path: Path) -> None:
+    with real_time_section(rt), EmulatorProcess(fresh_host(), "--world", str(hidden), lifetime=150.0) as emu:
         _invoke(["identify", "--backend", "rtde", "--host", emu.host, "--out", str(tmp_path / "id"), *IDENTIFY,
                  *poses, *CLIENT_RT], label=f"{name} identify")
         world = tmp_path / "id" / "world.yaml"

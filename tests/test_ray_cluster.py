@@ -223,8 +223,9 @@ def test_a_killed_worker_node_costs_only_its_cases(cluster, tmp_path, pooled):
 
     Deterministic on a busy machine: the head's CPU is held until the kill, so every case goes to the worker
     node (it once lost a race with the head for all four), and the kill waits for a result, not for the node's
-    process count to grow (that count, taken as the baseline before the run, can still include the previous
-    test's idle workers on a loaded machine: the node was then never killed)."""
+    process count to grow (a count taken as the baseline before the run, which once left the node never
+    killed on a loaded machine: the baseline may have included the previous test's idle workers, or the
+    polling thread may not have got a CPU in time; which of the two was not found)."""
     import subprocess
     import sys
 

@@ -6,6 +6,7 @@ machine plenty of slack; nothing here asserts on timing."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -105,7 +106,10 @@ def _tcp_now(emu) -> np.ndarray:
 def test_a_1_m_jump_is_stopped_by_the_joint_speed_limit(emu, files, tmp_path):
     line, meta, trace = _run(emu, files, "Jump", tmp_path)
     assert "run stopped (failed): joint speed limit" in line
-    assert "(the controller's TCP target was 1.000 m from the TCP)" in line  # not hidden by the IK step limit
+    # not hidden by the IK step limit: 1 m from the reference, less the TCP's lag behind it (under 1 mm idle,
+    # 1 mm seen after this machine was frozen by its host: tests/vm_steal.py)
+    gap = re.search(r"\(the controller's TCP target was ([0-9.]+) m from the TCP\)", line)
+    assert gap and float(gap.group(1)) == pytest.approx(1.0, abs=0.005), line
     assert meta["status"] == "failed" and meta["backend_events"][-2:] == ["servoStop", "stopScript"]
     assert trace["t"][-1] == pytest.approx(0.3, abs=0.02)  # stopped on the first bad tick
     assert np.ptp(trace["tcp_pos"][:, 2]) < 0.01  # the arm never went anywhere
