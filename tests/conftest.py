@@ -11,6 +11,9 @@ import subprocess
 import sys
 
 import pytest
+from vm_steal import pytest_runtest_call, pytest_runtest_makereport  # noqa: F401 - hooks (vm_steal.py)
+
+pytest_plugins = ["pytester"]  # tests/test_vm_steal.py runs pytest on a file of its own
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 # One Ray token for the whole test process (recent Ray has token authentication on by default): a

@@ -11,6 +11,10 @@ catches up afterwards, which no real control box does; a freeze in the approach 
 a few ms, and the tool's inertia on the sensor can read as contact. An outcome measured across such a
 freeze says nothing about the software: a test that fails across one is skipped, saying how much was
 stolen, not passed. Where the machine was not frozen, the same assertion fails as usual.
+
+Two ways in: every `realtime` test, over its whole call, by the two pytest hooks at the end (conftest.py
+imports them); and `real_time_section` / `unless_frozen` around the emulated run of a test, realtime or
+not, for a message that names the run and a steal counted over the run alone.
 """
 
 from __future__ import annotations
@@ -27,11 +31,15 @@ import pytest
 FROZEN_STEAL_S = 0.05
 
 
+#: Where the steal is read (a test of these hooks points it at a file of its own)
+STAT_FILE_ENV = "CFPC_TEST_PROC_STAT"
+
+
 def steal_s() -> float:
     """CPU time (s, summed over CPUs) the hypervisor has taken from this machine since boot; 0.0 where
     /proc/stat has no steal column (not Linux, or not virtualised)."""
     try:
-        with open("/proc/stat") as f:
+        with open(os.environ.get(STAT_FILE_ENV, "/proc/stat")) as f:
             fields = f.readline().split()
     except OSError:
         return 0.0
@@ -70,3 +78,31 @@ def unless_frozen(rt: Section) -> Iterator[None]:
                         f"{rt.stolen * 1e3:.0f} ms of CPU time stolen during the real-time run (over "
                         f"{FROZEN_STEAL_S * 1e3:.0f} ms: tests/vm_steal.py)")
         raise
+
+
+_STOLEN = pytest.StashKey[float]()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item: pytest.Item):
+    """The steal over each test's call (tests/vm_steal.py), for `pytest_runtest_makereport`."""
+    s0 = steal_s()
+    yield
+    item.stash[_STOLEN] = steal_s() - s0
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    """A `realtime` test that failed while the host froze this machine (steal over FROZEN_STEAL_S during
+    its call) is reported skipped, with the steal and its first error line: its timing says nothing then
+    (tests/vm_steal.py). Without a freeze a failure stays a failure."""
+    outcome = yield
+    rep = outcome.get_result()
+    stolen = item.stash.get(_STOLEN, 0.0)
+    if rep.when == "call" and rep.failed and item.get_closest_marker("realtime") and stolen > FROZEN_STEAL_S:
+        first = next((ln for ln in str(rep.longrepr).splitlines() if ln.startswith("E ")), "E failed")[1:].strip()
+        rep.outcome = "skipped"
+        rep.longrepr = (str(item.path), item.location[1] or 0,
+                        f"Skipped: {item.nodeid} failed ({first[:200]}) across a freeze of this machine by its "
+                        f"host: {stolen * 1e3:.0f} ms of CPU time stolen during the test (over "
+                        f"{FROZEN_STEAL_S * 1e3:.0f} ms: tests/vm_steal.py)")
