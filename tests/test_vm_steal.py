@@ -55,10 +55,15 @@ def test_frozen_not_realtime_fails():
 @pytest.mark.realtime
 def test_frozen_passes():
     _steal(300)
+
+@pytest.mark.realtime
+def test_frozen_raises():
+    _steal(400)
+    raise KeyError("a bug, not a late tick")
 '''
 
 
-def test_the_hooks_skip_only_a_realtime_failure_across_a_freeze(pytester, monkeypatch):
+def test_the_hooks_skip_only_a_realtime_assertion_failure_across_a_freeze(pytester, monkeypatch):
     from pathlib import Path
 
     stat = pytester.path / "stat"
@@ -68,8 +73,8 @@ def test_the_hooks_skip_only_a_realtime_failure_across_a_freeze(pytester, monkey
     pytester.makeini("[pytest]\nmarkers =\n    realtime: timing-sensitive\n")
     pytester.makepyfile(test_inner=TESTS.format(stat=STAT))
     res = pytester.runpytest("-p", "no:cacheprovider", "-rsf")
-    res.assert_outcomes(passed=1, failed=2, skipped=1)
+    res.assert_outcomes(passed=1, failed=3, skipped=1)
     res.stdout.fnmatch_lines(["*test_frozen_fails failed (AssertionError: late by 272 ms) across a freeze*"
                               "1000 ms of CPU time*"])
-    res.stdout.fnmatch_lines(["FAILED*test_unfrozen_fails*", "FAILED*test_frozen_not_realtime_fails*"],
-                             consecutive=False)
+    res.stdout.fnmatch_lines(["FAILED*test_unfrozen_fails*", "FAILED*test_frozen_not_realtime_fails*",
+                              "FAILED*test_frozen_raises*"], consecutive=False)

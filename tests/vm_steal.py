@@ -93,13 +93,15 @@ def pytest_runtest_call(item: pytest.Item):
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
-    """A `realtime` test that failed while the host froze this machine (steal over FROZEN_STEAL_S during
-    its call) is reported skipped, with the steal and its first error line: its timing says nothing then
-    (tests/vm_steal.py). Without a freeze a failure stays a failure."""
+    """A `realtime` test whose assertion failed while the host froze this machine (steal over FROZEN_STEAL_S
+    during its call) is reported skipped, with the steal and its first error line: its timing says nothing
+    then. Without a freeze a failure stays a failure, and so does any other error (a bug, not a late tick)."""
     outcome = yield
     rep = outcome.get_result()
     stolen = item.stash.get(_STOLEN, 0.0)
-    if rep.when == "call" and rep.failed and item.get_closest_marker("realtime") and stolen > FROZEN_STEAL_S:
+    asserted = call.excinfo is not None and call.excinfo.errisinstance(AssertionError)
+    if rep.when == "call" and rep.failed and asserted and item.get_closest_marker("realtime") \
+            and stolen > FROZEN_STEAL_S:
         first = next((ln for ln in str(rep.longrepr).splitlines() if ln.startswith("E ")), "E failed")[1:].strip()
         rep.outcome = "skipped"
         rep.longrepr = (str(item.path), item.location[1] or 0,
