@@ -24,7 +24,6 @@ def test_a_failure_across_a_freeze_is_skipped_with_the_steal():
             raise AssertionError("the run failed\nmore detail")
 
 
-
 HOOKED = '''
 import sys
 sys.path.insert(0, {tests!r})
