@@ -255,21 +255,17 @@ def test_the_env_over_rtde_against_the_emulator(kin):
     """The same env on the emulated UR (real ur_rtde client over loopback sockets), real time."""
     pytest.importorskip("rtde_control")
     from test_rtde_emulator import EmulatorProcess, fresh_host
-    from vm_steal import real_time_section, unless_frozen
 
     with EmulatorProcess(fresh_host()) as emu:
         env = GrindingEnv(quick(duration=3.5), backend=emu.host, controller="cfpc", kinematics=kin)  # to the traverse
         try:
-            with real_time_section() as rt:
-                info = rollout(env)
+            info = rollout(env)
         finally:
             env.close()
-    tr = env.loop.trace
-    with unless_frozen(rt):
-        assert info["status"] == "ok", info["reason"]
-        assert info["steps"] == 1750
-        assert np.nanmax(tr["contact"]) == 1.0
+    assert info["status"] == "ok", info["reason"]
+    assert info["steps"] == 1750
     assert info["metrics"]["force_source"] == "measured"  # no ground truth over RTDE
     assert math.isnan(info["f_true"])
-    assert tr.meta["backend"] == "RTDEBackend"
+    tr = env.loop.trace
+    assert np.nanmax(tr["contact"]) == 1.0 and tr.meta["backend"] == "RTDEBackend"
     assert tr.meta["backend_events"][-2:] == ["servoStop", "stopScript"]

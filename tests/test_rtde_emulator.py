@@ -7,8 +7,8 @@ streams servoJ for about 0.5 s before the loop starts). It runs under SCHED_FIFO
 EMULATOR_RT_PRIORITY): a real control box is a computer of its own, and time-shared beside busy processes the
 emulator's physics falls behind and catches up in bursts, its stream stalls, and the client reads that as delay
 or a silent robot (cfpc_mj.rtde.realtime). Where SCHED_FIFO is refused it runs at normal priority.
-No priority helps when the host of a virtual machine freezes it whole: a run's outcome measured across such
-a freeze is skipped with the steal it caused (tests/vm_steal.py).
+No priority helps when the host of a virtual machine freezes it whole: a realtime test that fails across such
+a freeze is reported skipped with the steal it caused (tests/vm_steal.py).
 """
 
 from __future__ import annotations
@@ -32,8 +32,6 @@ rtde_receive = pytest.importorskip("rtde_receive")
 
 #: real sockets against an emulator process, in real time (issue 13: run under load by .ci/run)
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
-
-from vm_steal import real_time_section, unless_frozen  # noqa: E402
 
 from cfpc_mj.backends.base import BackendError  # noqa: E402
 from cfpc_mj.backends.rtde import RTDEBackend, RTDEParams  # noqa: E402
@@ -240,15 +238,13 @@ def test_backend_runs_the_controller_into_contact(emu):
 
     scn = _quick("plane", 500.0, 3.0)
     be = RTDEBackend(RTDEParams(emu.host, control_rate=scn.timing.control_rate))
-    with real_time_section() as rt:
-        res = runner.run(scn, runner.default_controller(scn, "cfpc"), backend=be)
+    res = runner.run(scn, runner.default_controller(scn, "cfpc"), backend=be)
+    assert res.status == "ok", res.reason
     tr = res.trace
-    with unless_frozen(rt):
-        assert res.status == "ok", res.reason
-        assert tr.n == 1500
-        assert np.nanmax(tr["contact"]) == 1.0
-        assert np.mean(tr["f_meas"][-250:]) == pytest.approx(10.0, abs=2.0)
+    assert tr.n == 1500
     assert np.all(np.isnan(tr["f_true"]))  # no ground truth over RTDE
+    assert np.nanmax(tr["contact"]) == 1.0
+    assert np.mean(tr["f_meas"][-250:]) == pytest.approx(10.0, abs=2.0)
     assert be.events[-2:] == ["servoStop", "stopScript"]
 
 
@@ -262,14 +258,11 @@ def test_cb3_at_125_hz_with_the_robots_tcp_force():
     with EmulatorProcess(fresh_host(), "--version", "3.15.8.0", "--log-recipes") as emu:
         be = RTDEBackend(RTDEParams(emu.host, control_rate=125.0))
         assert be.version[:2] == (3, 15) and be.wrench_source == "tcp_force"
-        with real_time_section() as rt:
-            res = runner.run(scn, runner.default_controller(scn, "cfpc"), backend=be)
+        res = runner.run(scn, runner.default_controller(scn, "cfpc"), backend=be)
         freqs = {ln.split()[3] for ln in emu.find("RECIPE O")}
-    assert freqs == {"125"}
-    with unless_frozen(rt):
-        assert res.status == "ok", res.reason
-        assert res.trace.n == 562
-        assert np.mean(res.trace["f_meas"][-60:]) == pytest.approx(10.0, abs=2.0)
+    assert res.status == "ok", res.reason
+    assert res.trace.n == 562 and freqs == {"125"}
+    assert np.mean(res.trace["f_meas"][-60:]) == pytest.approx(10.0, abs=2.0)
 
 
 # --- faults ------------------------------------------------------------------------------------------

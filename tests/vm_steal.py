@@ -13,8 +13,8 @@ freeze says nothing about the software: a test that fails across one is skipped,
 stolen, not passed. Where the machine was not frozen, the same assertion fails as usual.
 
 Two ways in: every `realtime` test, over its whole call, by the two pytest hooks at the end (conftest.py
-imports them); and `real_time_section` / `unless_frozen` around the emulated run of a test, realtime or
-not, for a message that names the run and a steal counted over the run alone.
+imports them); and `real_time_section` / `unless_frozen` around the emulated run of a test that is not
+`realtime` (tests/test_identify_loop.py), with the steal counted over that run alone.
 """
 
 from __future__ import annotations
@@ -72,12 +72,16 @@ def unless_frozen(rt: Section) -> Iterator[None]:
         yield
     except AssertionError as exc:
         if rt.stolen > FROZEN_STEAL_S:
-            first = (str(exc).splitlines() or [type(exc).__name__])[0][:200]
+            first = (str(exc).splitlines() or [type(exc).__name__])[0]
             test = os.environ.get("PYTEST_CURRENT_TEST", "").split(" ")[0]  # the skip's location is this file
-            pytest.skip(f"{test} failed ({first}) across a freeze of this machine by its host: "
-                        f"{rt.stolen * 1e3:.0f} ms of CPU time stolen during the real-time run (over "
-                        f"{FROZEN_STEAL_S * 1e3:.0f} ms: tests/vm_steal.py)")
+            pytest.skip(_frozen_reason(test, first, rt.stolen, "the real-time run"))
         raise
+
+
+def _frozen_reason(test: str, error: str, stolen: float, during: str) -> str:
+    """The skip reason of a test that failed across a freeze (stolen: s of CPU time)."""
+    return (f"{test} failed ({error[:200]}) across a freeze of this machine by its host: {stolen * 1e3:.0f} ms "
+            f"of CPU time stolen during {during} (over {FROZEN_STEAL_S * 1e3:.0f} ms: tests/vm_steal.py)")
 
 
 _STOLEN = pytest.StashKey[float]()
@@ -85,7 +89,10 @@ _STOLEN = pytest.StashKey[float]()
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_call(item: pytest.Item):
-    """The steal over each test's call (tests/vm_steal.py), for `pytest_runtest_makereport`."""
+    """The steal over each `realtime` test's call, for `pytest_runtest_makereport`."""
+    if item.get_closest_marker("realtime") is None:
+        yield
+        return
     s0 = steal_s()
     yield
     item.stash[_STOLEN] = steal_s() - s0
@@ -98,13 +105,10 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
     then. Without a freeze a failure stays a failure, and so does any other error (a bug, not a late tick)."""
     outcome = yield
     rep = outcome.get_result()
-    stolen = item.stash.get(_STOLEN, 0.0)
+    stolen = item.stash.get(_STOLEN, 0.0)  # 0.0 unless the item is `realtime` (pytest_runtest_call)
     asserted = call.excinfo is not None and call.excinfo.errisinstance(AssertionError)
-    if rep.when == "call" and rep.failed and asserted and item.get_closest_marker("realtime") \
-            and stolen > FROZEN_STEAL_S:
+    if rep.when == "call" and rep.failed and asserted and stolen > FROZEN_STEAL_S:
         first = next((ln for ln in str(rep.longrepr).splitlines() if ln.startswith("E ")), "E failed")[1:].strip()
         rep.outcome = "skipped"
         rep.longrepr = (str(item.path), item.location[1] or 0,
-                        f"Skipped: {item.nodeid} failed ({first[:200]}) across a freeze of this machine by its "
-                        f"host: {stolen * 1e3:.0f} ms of CPU time stolen during the test (over "
-                        f"{FROZEN_STEAL_S * 1e3:.0f} ms: tests/vm_steal.py)")
+                        "Skipped: " + _frozen_reason(item.nodeid, first, stolen, "the test"))
