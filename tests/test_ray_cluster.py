@@ -149,7 +149,9 @@ def test_sweep_and_robustness_grid_on_the_cluster_match_the_pool(cluster, tmp_pa
 
 def test_user_files_reach_the_workers_without_a_shared_filesystem(cluster, tmp_path, monkeypatch):
     """A file.py:Name controller and a scenario YAML (plus a --controller-config) given by path: the
-    originals are deleted once staged, so a worker that read the driver's path would fail."""
+    originals are deleted once staged, so a worker that read the driver's path would fail; and every
+    task starts in a folder of its own (as when Ray unpacks a working_dir again under a running
+    worker), so a worker that read a path relative to its working folder would fail too."""
     user = tmp_path / "user"
     user.mkdir()
     shutil.copy(ROOT / "examples" / "admittance.py", user / "my_ctrl.py")
@@ -167,7 +169,17 @@ def test_user_files_reach_the_workers_without_a_shared_filesystem(cluster, tmp_p
         shutil.rmtree(user)  # from here on only the staged copies exist
         return staged
 
+    remote_run = ray_exec._remote_run
+
+    def run_elsewhere(*args):  # defined here, so Ray ships it by value
+        import os
+        import tempfile
+
+        os.chdir(tempfile.mkdtemp(prefix="cfpc-elsewhere-"))
+        return remote_run(*args)
+
     monkeypatch.setattr(ray_exec, "stage_cases", stage_then_delete)
+    monkeypatch.setattr(ray_exec, "_remote_run", run_elsewhere)
     on_ray = bench.execute(cases, ray=cluster.address)
     assert not user.exists()
     assert [r.case for r in on_ray] == cases  # results under the driver's own cases (keys, cells)
@@ -196,6 +208,38 @@ def test_staging_copies_files_a_yaml_names(tmp_path):
     assert (copy.parent / "parts" / "part.stl").read_bytes() == b"solid x\n"
     assert (copy.parent / data["surface"]["heightfield"]).read_bytes() == b"\x89PNG"
     assert data["name"] == "plain"
+
+
+def test_a_task_names_the_staged_files_by_absolute_path(tmp_path):
+    """The bundle a task gets is unpacked once per content, in a folder named by its hash, and the
+    case's staged paths (scenario, file.py controller, controller config) become absolute paths
+    into it; built-in names and a module:Name spec stay as they are."""
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "s.yaml").write_text("name: plain\n")
+    (src / "c.py").write_text("X = 1\n")
+    (src / "k.yaml").write_text("b: 2.0\n")
+    user = bench.Case(str(src / "s.yaml"), "constant", f"{src / 'c.py'}:X", 0, controller_config=str(src / "k.yaml"))
+    builtin = bench.Case("plane", "constant", "examples.admittance:Admittance", 0)
+    staged, _ = ray_exec.stage_cases([user, builtin], tmp_path / "stage")
+    bundle = ray_exec.bundle_files(tmp_path / "stage")
+    assert len(bundle) == 3 and all(not Path(k).is_absolute() for k in bundle)
+
+    node = tmp_path / "node"
+    root = ray_exec.unpack_files(bundle, node)
+    assert ray_exec.unpack_files(bundle, node) == root  # same content: the folder already there
+    assert [p.name for p in node.iterdir()] == [root.name]  # no half-written copy left beside it
+    a, b = (ray_exec.rebase_case(c, root, bundle.keys()) for c in staged)
+    assert Path(a.surface).read_text() == "name: plain\n" and Path(a.surface).is_absolute()
+    target, _, attr = a.controller.rpartition(":")
+    assert attr == "X" and Path(target).read_text() == "X = 1\n"
+    assert Path(a.controller_config).read_text() == "b: 2.0\n"
+    assert b == builtin
+
+    (src / "s.yaml").write_text("name: other\n")  # new content: a folder of its own
+    ray_exec.stage_cases([user], tmp_path / "stage2")
+    other = ray_exec.unpack_files(ray_exec.bundle_files(tmp_path / "stage2"), node)
+    assert other != root and (root / staged[0].surface).read_text() == "name: plain\n"
 
 
 #: Holds the head node's one CPU with an actor pinned there (Ray's `node:__internal_head__` resource) until

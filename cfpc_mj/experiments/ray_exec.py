@@ -1,15 +1,21 @@
 """Cases on a Ray cluster, with no shared filesystem assumed (bench.execute(ray=ADDRESS) lands here).
 
 What is sent to the workers (Ray's runtime environment, uploaded once to the cluster's GCS by
-content hash and unpacked on every node that runs a case):
+content hash and unpacked on every node that runs a case, and one object with the user's files):
 - `py_modules`: this process's own `cfpc_mj` package (the code the driver imports, so every node
   runs the same code, bit for bit, whatever it has installed), with the built-in scenarios and the
   arm's MJCF assets inside it (`cfpc_mj/_data/`, where paths.py looks when the package stands alone);
-- `working_dir`: the user's files named by the cases: scenario YAML files (and any file a YAML names
-  by a path relative to it or absolute, e.g. a mesh or heightfield), `file.py:Name` controllers and
-  `--controller-config` YAML files, each under `files/<hash>/<name>`; the cases sent carry those
-  relative paths (a worker's working folder is the unpacked working_dir), and the results come back
-  under the driver's original cases, so keys, cells and results.jsonl are the same as on the pool;
+- the user's files named by the cases, as one object in the cluster's object store (`ray.put`,
+  passed to every task): scenario YAML files (and any file a YAML names by a path relative to it or
+  absolute, e.g. a mesh or heightfield), `file.py:Name` controllers and `--controller-config` YAML
+  files, each under `files/<hash>/<name>`. A task writes them once per node into a folder named by
+  their content hash (FILES_DIR) and runs its case with absolute paths into it; the results come
+  back under the driver's original cases, so keys, cells and results.jsonl are the same as on the
+  pool. (They once travelled as Ray's `working_dir`, named relative to a worker's working folder,
+  and in one fresh-clone CI run a case found no file there. A likely cause: Ray 2.61's agent unpacks
+  a working_dir again by removing its folder first, which leaves a worker started in it in a deleted
+  folder. Nothing here depends on a worker's working folder any more.)
+- `working_dir`: an empty folder (see runtime_env);
 - `env_vars`: one BLAS/OpenMP thread per worker (as pool.py's workers), and numba's cache in a
   folder of the node (NUMBA_CACHE) so that a node compiles the kernels once.
 
@@ -27,7 +33,7 @@ import hashlib
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +46,9 @@ _THREADS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREAD
 #: numba's compiled kernels cached per node (the shipped package has none of the checkout's
 #: __pycache__): a node compiles them once, not once per worker process and run.
 NUMBA_CACHE = "/tmp/cfpc-bench-numba-cache"
+#: The user's files of a run, unpacked on a node (one folder per content hash, left for the next run
+#: of the same files; small: YAML, controllers, the meshes a YAML names).
+FILES_DIR = "/tmp/cfpc-bench-ray-files"
 _YAML = (".yaml", ".yml")
 
 
@@ -145,19 +154,66 @@ def stage_cases(cases: Sequence[Any], root: Path) -> tuple[list[Any], int]:
     return out, files.n
 
 
-def _remote_run(run: Callable[[Any], Any], case: Any) -> Any:
-    """What a Ray task runs: one case, in the task's working folder (the unpacked working_dir)."""
+def bundle_files(root: Path) -> dict[str, bytes]:
+    """Every file under root (as stage_cases left it), by its POSIX path relative to root."""
+    return {f.relative_to(root).as_posix(): f.read_bytes() for f in sorted(root.rglob("*")) if f.is_file()}
+
+
+def unpack_files(bundle: dict[str, bytes], base: Path | None = None) -> Path:
+    """The bundle written under base (FILES_DIR by default) in a folder named by its content hash;
+    returns that folder. Written once per node: into a temporary sibling, then renamed into place,
+    so a task never sees a half-written folder and one already there is used as it is."""
+    h = hashlib.sha1()
+    for name in sorted(bundle):
+        h.update(name.encode() + b"\0" + hashlib.sha1(bundle[name]).digest())
+    base = Path(base or FILES_DIR)
+    dest = base / h.hexdigest()[:16]
+    if dest.is_dir():
+        return dest
+    base.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".part-", dir=base))
+    try:
+        for name, data in bundle.items():
+            (tmp / name).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / name).write_bytes(data)
+        tmp.rename(dest)
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if not dest.is_dir():  # not another task on this node that renamed its copy first
+            raise
+    return dest
+
+
+def rebase_case(case: Any, root: Path, names: Collection[str]) -> Any:
+    """The case with each path stage_cases made (a key of the bundle: its scenario YAML, its
+    file.py controller, its controller config) made absolute under root; other values unchanged."""
+    change: dict[str, Any] = {}
+    if case.surface in names:
+        change["surface"] = str(root / case.surface)
+    target, sep, attr = case.controller.rpartition(":")
+    if sep and target in names:
+        change["controller"] = f"{root / target}:{attr}"
+    if case.controller_config and case.controller_config in names:
+        change["controller_config"] = str(root / case.controller_config)
+    return dataclasses.replace(case, **change) if change else case
+
+
+def _remote_run(run: Callable[[Any], Any], case: Any, bundle: dict[str, bytes] | None = None) -> Any:
+    """What a Ray task runs: one case, its files unpacked on this node and named by absolute path
+    (whatever the worker's working folder is)."""
     for k, v in _THREADS.items():
         os.environ.setdefault(k, v)
+    if bundle:
+        case = rebase_case(case, unpack_files(bundle), bundle.keys())
     return run(case)
 
 
-def runtime_env(code: Path, files: Path) -> dict[str, Any]:
-    """The runtime environment of the tasks: code as py_modules, the user's files as working_dir
-    (always one, even empty: without a working_dir Ray puts the driver's current folder on the
-    workers' sys.path, and a worker on the same machine would import the checkout found there)."""
-    files.mkdir(parents=True, exist_ok=True)
-    return {"py_modules": [str(code)], "working_dir": str(files),
+def runtime_env(code: Path, empty: Path) -> dict[str, Any]:
+    """The runtime environment of the tasks: code as py_modules, and an empty folder as working_dir
+    (without a working_dir Ray puts the driver's current folder on the workers' sys.path, and a
+    worker on the same machine would import the checkout found there)."""
+    empty.mkdir(parents=True, exist_ok=True)
+    return {"py_modules": [str(code)], "working_dir": str(empty),
             "env_vars": {**_THREADS, "NUMBA_CACHE_DIR": NUMBA_CACHE}}
 
 
@@ -176,14 +232,15 @@ def execute_ray(cases: Sequence[Any], address: str, record: Callable[[Any], None
     refs: dict[Any, Any] = {}
     try:
         staged, _ = stage_cases(cases, tmp / "files")
-        if own:  # local folders can only be shipped at the job level (ray.init), not per task
-            env = runtime_env(stage_package(tmp / "code"), tmp / "files")
+        if own:  # a local folder (the code) can only be shipped at the job level (ray.init), not per task
+            env = runtime_env(stage_package(tmp / "code"), tmp / "empty")
             ray.init(address=None if address == "local" else address, runtime_env=env, logging_level="ERROR",
                      log_to_driver=False)
+            bundle = ray.put(bundle_files(tmp / "files"))  # once; every task gets the same object
         else:
-            staged = list(cases)  # the caller's connection: its runtime environment, its paths
+            staged, bundle = list(cases), None  # the caller's connection: its runtime environment, its paths
         task = ray.remote(_remote_run).options(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)
-        refs = {task.remote(run, sc): c for sc, c in zip(staged, cases, strict=True)}
+        refs = {task.remote(run, sc, bundle): c for sc, c in zip(staged, cases, strict=True)}
         while refs:
             ready, _ = ray.wait(list(refs), num_returns=1)
             if len(refs) > 1:  # whatever else is ready too, in one call
